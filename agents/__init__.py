@@ -1,0 +1,1 @@
+"""Reinforcement-learning agents trained with stable-baselines3 (see ``train.py``)."""

@@ -1,0 +1,96 @@
+"""The policy interface every classical controller speaks.
+
+A controller is built from what a real one would be given, a nominal model of
+the car, the control period and the actuator's force limit, and sees only
+observations (the Kalman estimate). It answers stable-baselines3's
+``predict(observation, state=None, episode_start=None, deterministic=True)``
+for one observation or a batch, so that ``evaluate_policy`` and our own
+evaluation score it exactly like a trained agent.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from susp_gym.params import QuarterCarParams
+
+
+class Controller:
+    """Base class: subclasses implement :meth:`force`.
+
+    Args:
+        params: The nominal model of the car (never the plant's true parameters).
+        dt: Control period, s.
+        max_force: Actuator force at action 1, N; actions are ``u / max_force``
+            clipped to [-1, 1].
+
+    Stateful controllers (an integral term) keep their state in the ``state``
+    that :meth:`predict` takes and returns, one row per environment, and reset
+    a row where ``episode_start`` is true. ``state=None`` starts fresh.
+    """
+
+    name: str = "controller"
+    state_size: int = 0  # floats of memory per environment
+
+    def __init__(self, params: QuarterCarParams, dt: float, max_force: float) -> None:
+        if not isinstance(params, QuarterCarParams):
+            raise ValueError(f"params must be a QuarterCarParams, got {type(params).__name__}")
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be > 0 s, got {dt}")
+        if not (np.isfinite(max_force) and max_force > 0):
+            raise ValueError(f"max_force must be > 0 N, got {max_force}")
+        self.params = params
+        self.dt = float(dt)
+        self.max_force = float(max_force)
+
+    @classmethod
+    def from_env(cls, env: Any, **kwargs: Any) -> Controller:
+        """Build from an env's public description: its nominal model, ``dt`` and ``max_force``."""
+        base = env.unwrapped if hasattr(env, "unwrapped") else env
+        return cls(base.nominal_params, base.dt, base.max_force, **kwargs)
+
+    def initial_state(self, n_envs: int) -> np.ndarray:
+        """Memory of ``n_envs`` fresh episodes, shape (n_envs, state_size)."""
+        return np.zeros((n_envs, self.state_size))
+
+    def force(self, obs: np.ndarray, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Force in N for a batch of observations (n, 4) and memories (n, state_size).
+
+        Returns the forces (n,) before saturation and the new memories.
+        """
+        raise NotImplementedError
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: tuple[np.ndarray, ...] | np.ndarray | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """stable-baselines3's ``predict``: normalised actions in [-1, 1] and the new state."""
+        obs = np.asarray(observation, dtype=np.float64)
+        single = obs.ndim == 1
+        if obs.shape[-1] != 4 or obs.ndim not in (1, 2):
+            raise ValueError(f"observation must have shape (4,) or (n, 4), got {obs.shape}")
+        batch = obs.reshape(-1, 4)
+        n = batch.shape[0]
+        if self.state_size == 0:
+            mem = np.zeros((n, 0))
+        else:
+            mem = self.initial_state(n) if state is None else np.array(state, dtype=np.float64).reshape(n, -1)
+            if episode_start is not None:
+                starts = np.asarray(episode_start, dtype=bool).reshape(-1)
+                if starts.any():
+                    mem[starts] = self.initial_state(int(starts.sum()))
+        u, mem = self.force(batch, mem)
+        action = np.clip(np.asarray(u, dtype=np.float64) / self.max_force, -1.0, 1.0).astype(np.float32)
+        action = action.reshape(n, 1)
+        new_state = None if self.state_size == 0 else mem
+        if single:
+            return action[0], new_state
+        return action, new_state
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(dt={self.dt}, max_force={self.max_force})"

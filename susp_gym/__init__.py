@@ -1,0 +1,23 @@
+"""susp-gym: classical active-suspension control and deep RL on one nonlinear quarter car.
+
+Importing the package registers ``QuarterCarActive-v0`` with Gymnasium.
+"""
+
+from gymnasium.envs.registration import register, registry
+
+from susp_gym.params import PAPER_PARAMS, QuarterCarParams
+from susp_gym.road import PaperRoad, Road
+
+__version__ = "0.1.0"
+
+ENV_ID = "QuarterCarActive-v0"
+EPISODE_STEPS = 1500  # 15 s of the paper road at the default 10 ms control period
+
+if ENV_ID not in registry:
+    register(
+        id=ENV_ID,
+        entry_point="susp_gym.envs.quarter_car:QuarterCarActiveEnv",
+        max_episode_steps=EPISODE_STEPS,
+    )
+
+__all__ = ["ENV_ID", "PAPER_PARAMS", "PaperRoad", "QuarterCarParams", "Road", "__version__"]

@@ -1,0 +1,192 @@
+"""Validated environment options, shared by the single and the batched env.
+
+:class:`EnvConfig` turns the keyword arguments of ``gym.make`` into the packed
+configuration vector of :mod:`susp_gym.core`, the road object and the episode
+length. Every option is checked here, once, with an error that names it and says
+what is allowed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from susp_gym import core
+from susp_gym.params import DAMPER_FORMS, N_PARAMS, QuarterCarParams
+from susp_gym.reward import WEIGHT_ORDER, weights_array
+from susp_gym.road import PaperRoad, Road
+from susp_gym.sensors import DEFAULT_SENSOR_STD
+
+DEFAULT_DT = 0.01  # s: 100 Hz control, DOMAIN.md section 5 ("100 Hz or faster")
+DEFAULT_PHYSICS_DT = 0.001  # s: 1 kHz RK4, 88 steps per wheel-hop period (11.4 Hz)
+DEFAULT_MAX_FORCE = 3000.0  # N: holding the body over the 0.1 m bump takes about 2 kN
+DEFAULT_PROCESS_STD = (0.0, 0.0)  # m/s^2 on body and wheel: off unless asked for
+# Filter process-noise floor (discrete Q diagonal, state units squared per step).
+# It covers what the filter's model gets wrong even without process noise: the
+# road held constant over a period (eq. 18) and the secant linearisation.
+DEFAULT_KF_Q_FLOOR = (1e-8, 1e-5, 1e-8, 1e-3)
+DEFAULT_KF_P0 = (1e-6, 1e-4, 1e-6, 1e-4)
+OBS_BOUND_POS = 1.0  # m: far beyond the 0.15 m travel; past it the run has diverged
+OBS_BOUND_VEL = 10.0  # m/s
+
+ROAD_NAMES: tuple[str, ...] = ("paper",)
+
+
+def make_road(road: Road | str, episode_seconds: float | None) -> Road:
+    """Resolve the ``road`` option to a :class:`Road`."""
+    if isinstance(road, Road):
+        return road
+    if road == "paper":
+        return PaperRoad(duration=episode_seconds if episode_seconds is not None else 15.0)
+    raise ValueError(f"road must be a susp_gym.road.Road or one of {list(ROAD_NAMES)}, got {road!r}")
+
+
+def _positive(name: str, value: Any, unit: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name} must be a number in {unit}, got {value!r}")
+    value = float(value)
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be a finite number > 0 {unit}, got {value}")
+    return value
+
+
+def _vector(name: str, value: Any, n: int, unit: str, allow_zero: bool = True) -> np.ndarray:
+    arr = np.asarray(value, dtype=np.float64).reshape(-1)
+    if arr.size == 1:
+        arr = np.repeat(arr, n)
+    if arr.size != n:
+        raise ValueError(f"{name} must be a number or {n} numbers ({unit}), got {value!r}")
+    if not np.all(np.isfinite(arr)) or np.any(arr < 0) or (not allow_zero and np.any(arr == 0)):
+        bound = ">= 0" if allow_zero else "> 0"
+        raise ValueError(f"{name} must be finite and {bound} ({unit}), got {value!r}")
+    return arr
+
+
+@dataclass
+class EnvConfig:
+    """All options of ``QuarterCarActive-v0`` (see the env docstring for their meaning)."""
+
+    noise: bool = True
+    max_force: float = DEFAULT_MAX_FORCE
+    dt: float = DEFAULT_DT
+    physics_dt: float = DEFAULT_PHYSICS_DT
+    episode_seconds: float | None = None
+    damper: str | None = None
+    params: QuarterCarParams = field(default_factory=QuarterCarParams)
+    nominal_params: QuarterCarParams | None = None
+    road: Road | str = "paper"
+    sensor_std: Any = DEFAULT_SENSOR_STD
+    process_std: Any = DEFAULT_PROCESS_STD
+    kf_q: Any = None
+    kf_r: Any = None
+    terminate_on_travel: bool = True
+    reward_weights: dict[str, float] | None = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.noise, (bool, np.bool_)):
+            raise ValueError(f"noise must be True or False, got {self.noise!r}")
+        if not isinstance(self.terminate_on_travel, (bool, np.bool_)):
+            raise ValueError(f"terminate_on_travel must be True or False, got {self.terminate_on_travel!r}")
+        self.max_force = _positive("max_force", self.max_force, "N")
+        self.dt = _positive("dt", self.dt, "s")
+        self.physics_dt = _positive("physics_dt", self.physics_dt, "s")
+        if self.physics_dt > 0.001 + 1e-15:
+            raise ValueError(f"physics_dt must be <= 0.001 s (1 kHz or faster), got {self.physics_dt}")
+        if self.dt > 0.1:
+            raise ValueError(f"dt must be <= 0.1 s (10 Hz control or faster), got {self.dt}")
+        if not isinstance(self.params, QuarterCarParams):
+            raise ValueError(f"params must be a susp_gym.QuarterCarParams, got {type(self.params).__name__}")
+        if self.nominal_params is not None and not isinstance(self.nominal_params, QuarterCarParams):
+            raise ValueError(
+                f"nominal_params must be a susp_gym.QuarterCarParams or None, got {type(self.nominal_params).__name__}"
+            )
+        if self.damper is not None:
+            if self.damper not in DAMPER_FORMS:
+                raise ValueError(f"damper must be one of {DAMPER_FORMS}, got {self.damper!r}")
+            self.params = self.params.replace(damper=self.damper)
+            if self.nominal_params is not None:
+                self.nominal_params = self.nominal_params.replace(damper=self.damper)
+        if self.nominal_params is None:
+            self.nominal_params = self.params
+        if self.episode_seconds is not None:
+            self.episode_seconds = _positive("episode_seconds", self.episode_seconds, "s")
+        self.road = make_road(self.road, self.episode_seconds)
+        self.sensor_std = _vector("sensor_std", self.sensor_std, 2, "m and m/s", allow_zero=False)
+        self.process_std = _vector("process_std", self.process_std, 2, "m/s^2")
+        if self.kf_r is None:
+            self.kf_r = self.sensor_std**2
+        self.kf_r = _vector("kf_r", self.kf_r, 2, "m^2 and (m/s)^2", allow_zero=False)
+        if self.kf_q is None:
+            # Process noise held over a period dt: velocity variance (sigma dt)^2,
+            # displacement (sigma dt^2 / 2)^2, on top of the model-error floor.
+            s_b, s_w = self.process_std
+            dt = self.dt
+            self.kf_q = np.array(DEFAULT_KF_Q_FLOOR) + np.array(
+                [(s_b * dt * dt / 2) ** 2, (s_b * dt) ** 2, (s_w * dt * dt / 2) ** 2, (s_w * dt) ** 2]
+            )
+        self.kf_q = _vector("kf_q", self.kf_q, 4, "state units squared")
+        self.reward_weights_array = weights_array(self.reward_weights)
+
+    @property
+    def n_sub(self) -> int:
+        """Physics sub-steps per control period: the fewest with a step <= ``physics_dt``."""
+        return max(1, math.ceil(self.dt / self.physics_dt - 1e-9))
+
+    @property
+    def h(self) -> float:
+        """Physics step, s (``dt / n_sub``)."""
+        return self.dt / self.n_sub
+
+    @property
+    def duration(self) -> float:
+        """Episode length in seconds."""
+        return self.episode_seconds if self.episode_seconds is not None else float(self.road.duration)
+
+    @property
+    def n_steps(self) -> int:
+        """Control steps in an episode."""
+        return max(1, round(self.duration / self.dt))
+
+    def road_grid(self) -> np.ndarray:
+        """Times (s) at which the road is sampled: every ``h / 2`` over the episode."""
+        n = 2 * self.n_sub * self.n_steps + 1
+        return np.arange(n) * (self.h / 2.0)
+
+    def sample_road(self, rng: np.random.Generator) -> np.ndarray:
+        """Draw the road's realisation for an episode and sample it on :meth:`road_grid`."""
+        self.road.reset(rng)
+        z = np.asarray(self.road.height(self.road_grid()), dtype=np.float64)
+        if not np.all(np.isfinite(z)):
+            raise ValueError(f"road {self.road!r} returned non-finite heights")
+        return z
+
+    def vector(self) -> np.ndarray:
+        """The packed configuration (layout ``core.C_*``)."""
+        c = np.zeros(core.C_SIZE)
+        c[core.C_NSUB] = self.n_sub
+        c[core.C_H] = self.h
+        c[core.C_DT] = self.dt
+        c[core.C_FMAX] = self.max_force
+        c[core.C_TRAVEL] = 1.0 if self.terminate_on_travel else 0.0
+        c[core.C_SENSOR_STD : core.C_SENSOR_STD + 2] = self.sensor_std if self.noise else 0.0
+        c[core.C_PROC_STD : core.C_PROC_STD + 2] = self.process_std if self.noise else 0.0
+        c[core.C_KF_Q : core.C_KF_Q + 4] = self.kf_q
+        c[core.C_KF_R : core.C_KF_R + 2] = self.kf_r
+        c[core.C_RW : core.C_RW + len(WEIGHT_ORDER)] = self.reward_weights_array
+        c[core.C_P_TRUE : core.C_P_TRUE + N_PARAMS] = self.params.as_array()
+        c[core.C_P_NOM : core.C_P_NOM + N_PARAMS] = self.nominal_params.as_array()
+        c[core.C_BOUND_POS] = OBS_BOUND_POS
+        c[core.C_BOUND_VEL] = OBS_BOUND_VEL
+        return c
+
+    @classmethod
+    def from_kwargs(cls, kwargs: dict[str, Any]) -> EnvConfig:
+        """Build from ``gym.make`` keyword arguments; an unknown name raises ``ValueError``."""
+        allowed = {f for f in cls.__dataclass_fields__}
+        unknown = sorted(set(kwargs) - allowed)
+        if unknown:
+            raise ValueError(f"unknown keyword argument(s) {unknown}; allowed: {sorted(allowed)}")
+        return cls(**kwargs)

@@ -1,0 +1,232 @@
+"""``QuarterCarActive-v0``: active suspension of the nonlinear quarter car."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from susp_gym import core
+from susp_gym.envs.config import DEFAULT_KF_P0, OBS_BOUND_POS, OBS_BOUND_VEL, EnvConfig
+from susp_gym.params import QuarterCarParams
+
+NOISE_BLOCK = 256  # steps of noise drawn from np_random at once: one draw call instead of 256
+
+OBS_HIGH = np.array([OBS_BOUND_POS, OBS_BOUND_VEL, OBS_BOUND_POS, OBS_BOUND_VEL], dtype=np.float32)
+
+
+class QuarterCarActiveEnv(gym.Env):
+    """
+    ## Description
+
+    Active suspension of the nonlinear quarter car of Chen, Han, Luo and Guo,
+    "Investigation of sliding mode control for nonlinear suspension systems with
+    state estimation", Mechanics & Industry 21, 611 (2020). A body (sprung mass
+    ``m_s``) rides on a wheel (unsprung mass ``m_u``) through a cubic spring and a
+    nonlinear damper; the wheel rides on the road through a linear tire spring
+    (eq. 1-3, Table 1). An actuator between body and wheel applies the force
+    ``u``. The car drives over the paper's road (eq. 25): a 0.1 m bump peaking at
+    5 s and a 0.1 m pothole at 10 s, on a small periodic disturbance.
+
+    Two noisy sensors measure the suspension deflection ``z_s - z_u`` and the
+    relative velocity ``z_s' - z_u'`` (eq. 17). A Kalman filter on the
+    state-dependent model (eq. 18-20), with the force and the road as known
+    inputs as in the paper, turns them into the state estimate the agent sees.
+
+    The goal is ride comfort (small body acceleration) without using up the
+    suspension travel or unloading the tire.
+
+    Each step holds the force for one control period ``dt`` (10 ms by default)
+    and integrates the plant with RK4 sub-steps of at most ``physics_dt`` (1 ms);
+    the road is evaluated at every sub-step.
+
+    ## Action Space
+
+    ``Box(-1, 1, (1,), float32)``, the force as a fraction of ``max_force``.
+    Actions outside [-1, 1] are clipped; a NaN or infinite action raises ``ValueError``.
+
+    | Num | Action                        | Min | Max | Unit                  |
+    |-----|-------------------------------|-----|-----|-----------------------|
+    | 0   | actuator force u / max_force  | -1  | 1   | - (u in N, + lifts body) |
+
+    ## Observation Space
+
+    ``Box(-high, high, (4,), float32)``: the Kalman estimate ``x_hat``, with
+    ``high = [1, 10, 1, 10]``. Displacements are from static equilibrium.
+
+    | Num | Observation                       | Min | Max | Unit |
+    |-----|-----------------------------------|-----|-----|------|
+    | 0   | body displacement z_s (estimate)  | -1  | 1   | m    |
+    | 1   | body velocity z_s' (estimate)     | -10 | 10  | m/s  |
+    | 2   | wheel displacement z_u (estimate) | -1  | 1   | m    |
+    | 3   | wheel velocity z_u' (estimate)    | -10 | 10  | m/s  |
+
+    ## Rewards
+
+    ``r = 1 - min(cost, 2)`` with
+
+    ``cost = (z_s''/0.5)^2 + (RTF/0.25)^2 + 0.01 (u/max_force)^2 + b(|RSD|) + b(|RTF|)``,
+    ``b(z) = max(0, (z - 0.7) / 0.3)^2``,
+
+    where ``RSD = (z_s - z_u)/x_r`` and ``RTF = K_t (z_u - z_r)/((m_s + m_u) g)``
+    (eq. 23-24). The barrier ``b`` grows as |RSD| or |RTF| approach 1. The
+    weights can be changed with ``reward_weights``; see :mod:`susp_gym.reward`.
+    The reward is for training; policies are scored by :mod:`susp_gym.metrics`.
+
+    ## Starting State
+
+    At rest at static equilibrium, ``x(0) = 0`` as in the paper; the filter
+    starts at ``x_hat(0) = 0`` with a small covariance. Randomness comes only from
+    the sensor (and optional process) noise, drawn from ``np_random``.
+
+    ## Episode End
+
+    - Termination: the suspension travel is used up (|RSD| >= 1, if
+      ``terminate_on_travel``; ``info["travel_exceeded"]``), or the state or
+      estimate is non-finite or leaves the observation bounds
+      (``info["diverged"]``). The observation stays finite and inside its bounds.
+    - Truncation: at the end of the road, ``episode_seconds`` (15 s, 1500 steps
+      by default), also enforced by the registered ``TimeLimit``.
+
+    ## Information
+
+    Every step's ``info`` holds: ``"state"`` (true x, m and m/s), ``"road"``
+    (z_r, m), ``"body_acc"`` (z_s'', m/s^2), ``"force"`` (applied u, N),
+    ``"rsd"``, ``"rtf"``, ``"measurement"`` (y: m, m/s), ``"diverged"`` and
+    ``"travel_exceeded"``. ``reset`` returns ``"state"``, ``"road"`` and
+    ``"params"`` (the plant's parameters for the episode).
+
+    ## Arguments
+
+    ```python
+    >>> import gymnasium as gym
+    >>> import susp_gym
+    >>> env = gym.make("QuarterCarActive-v0", noise=True, max_force=3000.0, dt=0.01)
+    >>> env
+    <TimeLimit<OrderEnforcing<PassiveEnvChecker<QuarterCarActiveEnv<QuarterCarActive-v0>>>>>
+
+    ```
+
+    | Argument              | Default              | Meaning                                                        |
+    |-----------------------|----------------------|----------------------------------------------------------------|
+    | `noise`               | `True`               | `False` turns sensor and process noise off: a deterministic run |
+    | `max_force`           | `3000.0`             | force at action 1, N                                           |
+    | `dt`                  | `0.01`               | control period, s                                              |
+    | `physics_dt`          | `0.001`              | largest RK4 step, s; the step used divides `dt`                |
+    | `episode_seconds`     | `None` (road's, 15)  | episode length, s                                              |
+    | `damper`              | `None` (`"printed"`) | `"printed"` (`B_sn v^2`, eq. 2) or `"odd"` (`B_sn v|v|`)       |
+    | `params`              | Table 1              | the plant's `QuarterCarParams`                                 |
+    | `nominal_params`      | `params`             | the filter's (and controllers') model of the car               |
+    | `road`                | `"paper"`            | a `susp_gym.road.Road` or a road name                          |
+    | `sensor_std`          | `(1e-3, 1e-2)`       | sensor noise std: deflection (m), relative velocity (m/s)      |
+    | `process_std`         | `(0, 0)`             | process-noise accelerations on body and wheel, m/s^2           |
+    | `kf_q`, `kf_r`        | derived              | filter covariance diagonals (Q: 4, R: 2)                       |
+    | `terminate_on_travel` | `True`               | end the episode when |RSD| >= 1                                |
+    | `reward_weights`      | see Rewards          | dict with keys `acc`, `rtf`, `force`, `limit`                  |
+
+    An unknown or invalid argument raises ``ValueError`` naming it.
+
+    ## Version History
+
+    * v0: Initial version.
+    """
+
+    metadata = {"render_modes": [], "render_fps": 100}
+
+    def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
+        if render_mode is not None:
+            raise ValueError(f"render_mode must be None (no rendering), got {render_mode!r}")
+        self.render_mode = render_mode
+        self.config = EnvConfig.from_kwargs(kwargs)
+        cfg = self.config
+        self.dt = cfg.dt
+        self.max_force = cfg.max_force
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / cfg.dt)}
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+        self.observation_space = spaces.Box(-OBS_HIGH, OBS_HIGH, dtype=np.float32)
+        self._cfg = cfg.vector()
+        self._st = np.zeros(core.S_SIZE)
+        self._out = np.zeros(core.O_SIZE)
+        self._work = np.zeros(core.WORK_SIZE)
+        self._noise = np.zeros((NOISE_BLOCK, core.N_NOISE))
+        self._noise_j = NOISE_BLOCK
+        self._road = np.zeros(2 * cfg.n_sub * cfg.n_steps + 1)
+        self._n_steps = cfg.n_steps
+        self._ready = False
+
+    @property
+    def nominal_params(self) -> QuarterCarParams:
+        """The model a controller may be designed on (not the plant's true parameters)."""
+        return self.config.nominal_params
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        if options:
+            raise ValueError(f"reset takes no options, got {sorted(options)}")
+        self._road = self.config.sample_road(self.np_random)
+        zeros = np.zeros(4)
+        core.reset_kernel(self._st, zeros, zeros, np.array(DEFAULT_KF_P0))
+        self._noise_j = NOISE_BLOCK
+        self._ready = True
+        obs = self._st[core.S_XHAT : core.S_XHAT + 4].astype(np.float32)
+        info = {
+            "state": self._st[core.S_X : core.S_X + 4].copy(),
+            "road": float(self._road[0]),
+            "params": self.config.params,
+        }
+        return obs, info
+
+    def _refill_noise(self) -> None:
+        if self.config.noise:
+            self._noise = self.np_random.standard_normal((NOISE_BLOCK, core.N_NOISE))
+        self._noise_j = 0
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if type(action) is np.ndarray and action.shape == (1,):
+            a = action[0]
+        else:
+            arr = np.asarray(action, dtype=np.float64)
+            if arr.size != 1:
+                raise ValueError(f"action must hold exactly one value, got shape {arr.shape}")
+            a = arr.reshape(-1)[0]
+        if not self._ready:
+            raise RuntimeError("call reset() before step()")
+        if self._noise_j >= NOISE_BLOCK:
+            self._refill_noise()
+        core.step_kernel_block(self._st, self._cfg, self._road, self._noise, self._noise_j, a, self._out, self._work)
+        self._noise_j += 1
+        acc, zr, rsd, rtf, y0, y1, rew, status, force = self._out.tolist()
+        st = self._st
+        if status >= core.STATUS_PAST_END:
+            if status == core.STATUS_BAD_ACTION:
+                raise ValueError(f"action must be finite, got {action!r}")
+            raise RuntimeError("the episode is over (end of road); call reset()")
+        diverged = status == core.STATUS_DIVERGED
+        terminated = diverged or status == core.STATUS_TRAVEL
+        obs = st[core.S_XHAT : core.S_XHAT + 4].astype(np.float32)
+        state = st[core.S_X : core.S_X + 4].copy()
+        if diverged:
+            obs = np.clip(np.nan_to_num(obs), -OBS_HIGH, OBS_HIGH)
+            state = np.nan_to_num(state, posinf=np.finfo(np.float64).max, neginf=-np.finfo(np.float64).max)
+            big = 1e300
+            acc, rsd, rtf, rew = (float(np.clip(np.nan_to_num(v), -big, big)) for v in (acc, rsd, rtf, rew))
+            self._ready = False
+        elif terminated:
+            self._ready = False
+        truncated = st[core.S_K] >= self._n_steps and not terminated
+        info = {
+            "state": state,
+            "road": zr,
+            "body_acc": acc,
+            "force": force,
+            "rsd": rsd,
+            "rtf": rtf,
+            "measurement": np.array((y0, y1)),
+            "diverged": diverged,
+            "travel_exceeded": status == core.STATUS_TRAVEL,
+        }
+        return obs, rew, terminated, truncated, info

@@ -1,0 +1,143 @@
+"""The one evaluation path: roll a policy out, record the episode, score it.
+
+Any object with stable-baselines3's ``predict`` (a classical controller from
+``baselines/``, a trained agent) is run through :func:`rollout` and scored by
+:func:`susp_gym.metrics.episode_metrics`, so every number in a table comes
+from the same code.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import gymnasium as gym
+import numpy as np
+
+from susp_gym.metrics import Trajectory, aggregate, episode_metrics
+
+
+class Policy(Protocol):
+    """stable-baselines3's ``PolicyPredictor`` protocol."""
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, Any]: ...
+
+
+def rollout(env: gym.Env, policy: Policy, seed: int | None = None, deterministic: bool = True) -> Trajectory:
+    """Run one episode of ``policy`` on ``env`` and record it at the control rate.
+
+    Args:
+        env: A ``QuarterCarActive-v0`` env (wrapped or not).
+        policy: Anything with ``predict``.
+        seed: Passed to ``env.reset``; it fixes the noise realisation.
+        deterministic: Passed to ``predict``.
+    """
+    base = env.unwrapped
+    n_max = base.config.n_steps
+    state = np.empty((n_max, 4))
+    estimate = np.empty((n_max, 4))
+    scalars = np.empty((n_max, 6))  # road, body_acc, force, rsd, rtf, reward
+    measurement = np.empty((n_max, 2))
+    obs, _ = env.reset(seed=seed)
+    policy_state = None
+    episode_start = np.ones((1,), dtype=bool)
+    n = 0
+    failed = False
+    diverged = False
+    while n < n_max:
+        action, policy_state = policy.predict(
+            obs, state=policy_state, episode_start=episode_start, deterministic=deterministic
+        )
+        episode_start = np.zeros((1,), dtype=bool)
+        obs, reward, terminated, truncated, info = env.step(action)
+        state[n] = info["state"]
+        estimate[n] = obs
+        scalars[n] = (info["road"], info["body_acc"], info["force"], info["rsd"], info["rtf"], reward)
+        measurement[n] = info["measurement"]
+        n += 1
+        if terminated:
+            failed = True
+            diverged = bool(info["diverged"])
+            break
+        if truncated:
+            break
+    return Trajectory(
+        dt=base.dt,
+        state=state[:n],
+        estimate=estimate[:n],
+        road=scalars[:n, 0],
+        body_acc=scalars[:n, 1],
+        force=scalars[:n, 2],
+        rsd=scalars[:n, 3],
+        rtf=scalars[:n, 4],
+        reward=scalars[:n, 5],
+        failed=failed,
+        extra={"measurement": measurement[:n], "diverged": diverged},
+    )
+
+
+@dataclass
+class EvaluationResult:
+    """Per-episode metrics, their aggregate, and the first episode's trajectory (for figures)."""
+
+    name: str
+    episodes: list[dict[str, float]]
+    summary: dict[str, float]
+    trajectory: Trajectory
+
+
+def evaluate(
+    name: str,
+    make_policy: Callable[[gym.Env], Policy],
+    env_kwargs: dict[str, Any] | None = None,
+    episodes: int = 1,
+    seed: int = 0,
+    env_id: str = "QuarterCarActive-v0",
+    progress: Callable[[int], None] | None = None,
+) -> EvaluationResult:
+    """Score a policy over ``episodes`` noise realisations with seeds ``seed, seed + 1, ...``.
+
+    Args:
+        name: Label of the policy in tables.
+        make_policy: Builds the policy from the env (a controller reads the env's
+            nominal model, ``dt`` and ``max_force``; an agent ignores it).
+        env_kwargs: Passed to ``gym.make``.
+        episodes: Number of episodes (noise realisations), >= 1.
+        seed: Seed of the first episode.
+        env_id: Registered env id.
+        progress: Called with 1 after each episode (a progress bar's ``update``).
+    """
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    env = gym.make(env_id, **(env_kwargs or {}))
+    policy = make_policy(env)
+    rows: list[dict[str, float]] = []
+    first: Trajectory | None = None
+    for i in range(episodes):
+        traj = rollout(env, policy, seed=seed + i)
+        rows.append(episode_metrics(traj))
+        if first is None:
+            first = traj
+        if progress is not None:
+            progress(1)
+    env.close()
+    assert first is not None
+    return EvaluationResult(name=name, episodes=rows, summary=aggregate(rows), trajectory=first)
+
+
+def summarize_table(results: Sequence[EvaluationResult], keys: Sequence[str]) -> list[dict[str, Any]]:
+    """Rows ``{"policy": name, key: mean, key_std: std, ...}`` for a table or ``metrics.json``."""
+    table = []
+    for res in results:
+        row: dict[str, Any] = {"policy": res.name}
+        for k, v in res.summary.items():
+            row[k] = v
+        table.append(row)
+    return table

@@ -1,0 +1,354 @@
+"""Kalman filter of eq. (16)-(20) on the state-dependent model of eq. (15).
+
+At every sample the nonlinear spring and damper are folded into secant
+coefficients at the current estimate, ``A_f(x_hat)``, and the model is
+discretised by zero-order hold:
+
+    Phi = expm(A_f(x_hat) dt),   Gamma_u = int_0^dt expm(A_f(x_hat) s) ds G,
+    G = [B_f, E],                u~ = [u, z_r]                      (eq. 15-16)
+
+    x_hat(k|k-1) = Phi x_hat(k-1) + Gamma_u u~(k-1)                   (eq. 18)
+    P(k|k-1)     = Phi P(k-1) Phi^T + Q
+    K(k)         = P(k|k-1) H^T (H P(k|k-1) H^T + R)^-1
+    x_hat(k)     = x_hat(k|k-1) + K (y(k) - H x_hat(k|k-1))
+    P(k)         = (I - K H) P(k|k-1) (I - K H)^T + K R K^T            (eq. 20, Joseph form)
+
+The force and the road are known inputs of the predictor, exactly as in eq. (18)
+(the paper's assumption, DOMAIN.md section 2). The paper's printed
+``Phi(x_hat(k-1)) P Phi^T(x_hat(k))`` uses two different Phi; we use the same
+one on both sides, as a covariance propagation must. The Joseph form keeps P
+symmetric positive definite in floating point.
+
+The kernels are numba functions on small arrays so that the single and the
+batched env share them; :class:`KalmanFilter` wraps them for direct use.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from susp_gym.params import P_BS, P_BSN, P_KS, P_KSN, P_KT, P_MS, P_MU, P_ODD, QuarterCarParams
+from susp_gym.sensors import H_MATRIX
+
+_TAYLOR_ORDER = 10  # with ||A dt / 2^s|| <= 0.5 the truncation error is below 1e-10
+N_WORK = 64  # floats of scratch a filter step needs
+
+
+@njit(cache=True)
+def zoh_discretize(a: np.ndarray, g: np.ndarray, dt: float, phi: np.ndarray, gam: np.ndarray, work: np.ndarray) -> None:
+    """Zero-order-hold discretisation ``(Phi, Gamma)`` of ``x' = A x + G u`` over ``dt``.
+
+    Scaling and squaring on the block matrix ``[[A, G], [0, 0]]``, carried as its
+    two blocks: ``Psi = sum_k (A h)^k / (k+1)!``, ``Phi = I + A h Psi``,
+    ``Gamma = Psi G h``, then ``s`` squarings ``(Phi, Gamma) <- (Phi^2, Phi Gamma + Gamma)``.
+
+    Args:
+        a: (n, n) continuous state matrix, n <= 4.
+        g: (n, m) continuous input matrix, m <= 4.
+        dt: Sample time, s.
+        phi: (n, n) output.
+        gam: (n, m) output.
+        work: Scratch of at least 48 floats.
+    """
+    n = a.shape[0]
+    m = g.shape[1]
+    norm = 0.0
+    for i in range(n):
+        row = 0.0
+        for j in range(n):
+            row += abs(a[i, j])
+        norm = max(norm, row)
+    norm *= dt
+    s = 0
+    while norm > 0.5:
+        norm *= 0.5
+        s += 1
+    h = dt / (2.0**s)
+    ah = work[0:16].reshape((4, 4))[:n, :n]
+    psi = work[16:32].reshape((4, 4))[:n, :n]
+    tmp = work[32:48].reshape((4, 4))[:n, :n]
+    for i in range(n):
+        for j in range(n):
+            ah[i, j] = a[i, j] * h
+            psi[i, j] = 0.0
+        psi[i, i] = 1.0
+    # Horner: Psi = I + Ah/2 (I + Ah/3 (... (I + Ah/(N+1))))
+    for k in range(_TAYLOR_ORDER, 0, -1):
+        c = 1.0 / (k + 1.0)
+        for i in range(n):
+            for j in range(n):
+                acc = 0.0
+                for r in range(n):
+                    acc += ah[i, r] * psi[r, j]
+                tmp[i, j] = c * acc
+        for i in range(n):
+            for j in range(n):
+                psi[i, j] = tmp[i, j]
+            psi[i, i] += 1.0
+    for i in range(n):
+        for j in range(n):
+            acc = 0.0
+            for r in range(n):
+                acc += ah[i, r] * psi[r, j]
+            phi[i, j] = acc
+        phi[i, i] += 1.0
+        for j in range(m):
+            acc = 0.0
+            for r in range(n):
+                acc += psi[i, r] * g[r, j]
+            gam[i, j] = acc * h
+    gtmp = work[48:64].reshape((4, 4))[:n, :m]
+    for _ in range(s):
+        for i in range(n):
+            for j in range(m):
+                acc = gam[i, j]
+                for r in range(n):
+                    acc += phi[i, r] * gam[r, j]
+                gtmp[i, j] = acc
+        for i in range(n):
+            for j in range(n):
+                acc = 0.0
+                for r in range(n):
+                    acc += phi[i, r] * phi[r, j]
+                tmp[i, j] = acc
+        for i in range(n):
+            for j in range(n):
+                phi[i, j] = tmp[i, j]
+            for j in range(m):
+                gam[i, j] = gtmp[i, j]
+
+
+@njit(cache=True)
+def fill_model(xhat: np.ndarray, p: np.ndarray, a: np.ndarray, g: np.ndarray) -> None:
+    """Write ``A_f(x_hat)`` (4, 4) and ``G = [B_f, E]`` (4, 2) of eq. (15) for packed params ``p``."""
+    d = xhat[0] - xhat[2]
+    v = xhat[1] - xhat[3]
+    k = p[P_KS] + p[P_KSN] * d * d
+    b = p[P_BS] + p[P_BSN] * abs(v) if p[P_ODD] > 0.5 else p[P_BS] + p[P_BSN] * v
+    ms = p[P_MS]
+    mu = p[P_MU]
+    kt = p[P_KT]
+    for i in range(4):
+        for j in range(4):
+            a[i, j] = 0.0
+    a[0, 1] = 1.0
+    a[1, 0] = -k / ms
+    a[1, 1] = -b / ms
+    a[1, 2] = k / ms
+    a[1, 3] = b / ms
+    a[2, 3] = 1.0
+    a[3, 0] = k / mu
+    a[3, 1] = b / mu
+    a[3, 2] = -(k + kt) / mu
+    a[3, 3] = -b / mu
+    for i in range(4):
+        g[i, 0] = 0.0
+        g[i, 1] = 0.0
+    g[1, 0] = 1.0 / ms
+    g[3, 0] = -1.0 / mu
+    g[3, 1] = kt / mu
+
+
+@njit(cache=True)
+def kf_predict(
+    xhat: np.ndarray,
+    cov: np.ndarray,
+    a: np.ndarray,
+    g: np.ndarray,
+    inputs: np.ndarray,
+    dt: float,
+    q: np.ndarray,
+    work: np.ndarray,
+) -> None:
+    """Time update in place: ``x <- Phi x + Gamma u~``, ``P <- Phi P Phi^T + diag(q)``."""
+    n = a.shape[0]
+    m = g.shape[1]
+    phi = work[64:80].reshape((4, 4))[:n, :n]
+    gam = work[80:96].reshape((4, 4))[:n, :m]
+    tmp = work[96:112].reshape((4, 4))[:n, :n]
+    xn = work[112:116]
+    zoh_discretize(a, g, dt, phi, gam, work)
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc += phi[i, j] * xhat[j]
+        for j in range(m):
+            acc += gam[i, j] * inputs[j]
+        xn[i] = acc
+    for i in range(n):
+        xhat[i] = xn[i]
+    for i in range(n):
+        for j in range(n):
+            acc = 0.0
+            for r in range(n):
+                acc += phi[i, r] * cov[r, j]
+            tmp[i, j] = acc
+    for i in range(n):
+        for j in range(i, n):
+            acc = 0.0
+            for r in range(n):
+                acc += tmp[i, r] * phi[j, r]
+            cov[i, j] = acc
+            cov[j, i] = acc
+        cov[i, i] += q[i]
+
+
+@njit(cache=True)
+def kf_update(
+    xhat: np.ndarray, cov: np.ndarray, y: np.ndarray, hm: np.ndarray, r: np.ndarray, work: np.ndarray
+) -> None:
+    """Measurement update in place for a two-channel measurement ``y = H x + v``, ``R = diag(r)``."""
+    n = hm.shape[1]
+    ph = work[64:72].reshape((4, 2))[:n, :]  # P H^T
+    kg = work[72:80].reshape((4, 2))[:n, :]  # gain
+    ikh = work[80:96].reshape((4, 4))[:n, :n]
+    tmp = work[96:112].reshape((4, 4))[:n, :n]
+    for i in range(n):
+        for j in range(2):
+            acc = 0.0
+            for c in range(n):
+                acc += cov[i, c] * hm[j, c]
+            ph[i, j] = acc
+    s00 = r[0]
+    s01 = 0.0
+    s11 = r[1]
+    for c in range(n):
+        s00 += hm[0, c] * ph[c, 0]
+        s01 += hm[0, c] * ph[c, 1]
+        s11 += hm[1, c] * ph[c, 1]
+    det = s00 * s11 - s01 * s01
+    i00 = s11 / det
+    i01 = -s01 / det
+    i11 = s00 / det
+    for i in range(n):
+        kg[i, 0] = ph[i, 0] * i00 + ph[i, 1] * i01
+        kg[i, 1] = ph[i, 0] * i01 + ph[i, 1] * i11
+    e0 = y[0]
+    e1 = y[1]
+    for c in range(n):
+        e0 -= hm[0, c] * xhat[c]
+        e1 -= hm[1, c] * xhat[c]
+    for i in range(n):
+        xhat[i] += kg[i, 0] * e0 + kg[i, 1] * e1
+    for i in range(n):
+        for j in range(n):
+            ikh[i, j] = -(kg[i, 0] * hm[0, j] + kg[i, 1] * hm[1, j])
+        ikh[i, i] += 1.0
+    for i in range(n):
+        for j in range(n):
+            acc = 0.0
+            for c in range(n):
+                acc += ikh[i, c] * cov[c, j]
+            tmp[i, j] = acc
+    for i in range(n):
+        for j in range(i, n):
+            acc = kg[i, 0] * kg[j, 0] * r[0] + kg[i, 1] * kg[j, 1] * r[1]
+            for c in range(n):
+                acc += tmp[i, c] * ikh[j, c]
+            cov[i, j] = acc
+            cov[j, i] = acc
+
+
+@njit(cache=True)
+def kf_step(
+    xhat: np.ndarray,
+    cov: np.ndarray,
+    u_prev: float,
+    zr_prev: float,
+    y: np.ndarray,
+    dt: float,
+    p: np.ndarray,
+    q: np.ndarray,
+    r: np.ndarray,
+    hm: np.ndarray,
+    work: np.ndarray,
+) -> None:
+    """One cycle of the paper's known-road filter: predict with the last ``[u, z_r]``, update with ``y``.
+
+    Args:
+        xhat: (4,) estimate, updated in place.
+        cov: (4, 4) covariance, updated in place.
+        u_prev: Force applied over the last period, N.
+        zr_prev: Road height at the start of the last period, m (the ZOH input of eq. 18).
+        y: (2,) measurement at the end of the period.
+        dt: Sample time, s.
+        p: Packed parameters of the filter's (nominal) model.
+        q: (4,) diagonal of the discrete process-noise covariance Q.
+        r: (2,) diagonal of the measurement-noise covariance R.
+        hm: (2, 4) output matrix H of eq. (17).
+        work: Scratch of at least ``N_WORK + 64`` floats.
+    """
+    a = work[128:144].reshape((4, 4))
+    g = work[144:152].reshape((4, 2))
+    inputs = work[152:154]
+    fill_model(xhat, p, a, g)
+    inputs[0] = u_prev
+    inputs[1] = zr_prev
+    kf_predict(xhat, cov, a, g, inputs, dt, q, work)
+    kf_update(xhat, cov, y, hm, r, work)
+
+
+KF_WORK_SIZE = 160
+
+
+class KalmanFilter:
+    """The paper's known-road Kalman filter as a plain object.
+
+    Args:
+        params: The filter's model of the car (the nominal parameters).
+        dt: Sample time, s.
+        q: Diagonal of the discrete process-noise covariance (4,), state units squared.
+        r: Diagonal of the measurement-noise covariance (2,): m^2 and (m/s)^2.
+        p0: Initial covariance diagonal (4,).
+    """
+
+    def __init__(
+        self,
+        params: QuarterCarParams,
+        dt: float,
+        q: np.ndarray,
+        r: np.ndarray,
+        p0: np.ndarray | None = None,
+    ) -> None:
+        self.params = params
+        self.dt = float(dt)
+        self.q = np.asarray(q, dtype=np.float64).reshape(4)
+        self.r = np.asarray(r, dtype=np.float64).reshape(2)
+        self.p0 = np.full(4, 1e-6) if p0 is None else np.asarray(p0, dtype=np.float64).reshape(4)
+        self._p = params.as_array()
+        self._work = np.zeros(KF_WORK_SIZE)
+        self.reset()
+
+    def reset(self, x0: np.ndarray | None = None) -> None:
+        """Start from ``x0`` (zeros by default) with covariance ``diag(p0)``."""
+        self.x = np.zeros(4) if x0 is None else np.array(x0, dtype=np.float64)
+        self.cov = np.diag(self.p0)
+
+    def step(self, u_prev: float, zr_prev: float, y: np.ndarray) -> np.ndarray:
+        """Run one predict-update cycle and return a copy of the new estimate."""
+        kf_step(
+            self.x,
+            self.cov,
+            float(u_prev),
+            float(zr_prev),
+            np.asarray(y, dtype=np.float64),
+            self.dt,
+            self._p,
+            self.q,
+            self.r,
+            H_MATRIX,
+            self._work,
+        )
+        return self.x.copy()
+
+
+def discretize(params: QuarterCarParams, x: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(Phi, Gamma_u)`` of eq. (16) at state ``x``, for inspection and tests."""
+    a = np.empty((4, 4))
+    g = np.empty((4, 2))
+    fill_model(np.asarray(x, dtype=np.float64), params.as_array(), a, g)
+    phi = np.empty((4, 4))
+    gam = np.empty((4, 2))
+    zoh_discretize(a, g, float(dt), phi, gam, np.zeros(N_WORK))
+    return phi, gam

@@ -1,0 +1,122 @@
+"""Scoring of a recorded episode: the paper's Table 3 and Table 2, and more.
+
+One function, :func:`episode_metrics`, turns a :class:`Trajectory` into a flat
+dict; every policy, classical or learned, is scored by it. Names:
+
+==============  =====================================================  =======
+key             meaning                                                unit
+==============  =====================================================  =======
+peak_acc        max |z_s''| (Table 3, "Peak x2'")                      m/s^2
+rms_acc         RMS of z_s'' (Table 3, "RMS x2'")                      m/s^2
+peak_rsd        max |RSD|, RSD = (z_s - z_u) / x_r (eq. 23)            -
+peak_rtf        max |RTF|, RTF = K_t (z_u - z_r) / ((m_s+m_u) g) (24)  -
+rms_rtf         RMS of RTF                                             -
+rms_rsd         RMS of RSD                                             -
+peak_force      max |u|                                                N
+rms_force       RMS of u                                               N
+peak_err_<s>    max |x - x_hat| per state (Table 2, "Peak")            SI
+rms_err_<s>     RMS of x - x_hat per state (Table 2, "RMS")            SI
+steps           recorded control steps                                 -
+duration        simulated time                                         s
+failed          the episode ended by the travel limit or divergence    bool
+==============  =====================================================  =======
+
+``<s>`` is one of ``z_s``, ``z_s_dot``, ``z_u``, ``z_u_dot`` (the paper's x1..x4).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from susp_gym.plant import STATE_NAMES
+
+TABLE3_KEYS: tuple[str, ...] = ("peak_acc", "rms_acc", "peak_rsd", "peak_rtf", "rms_rtf")
+ESTIMATION_KEYS: tuple[str, ...] = tuple(f"{kind}_err_{s}" for kind in ("peak", "rms") for s in STATE_NAMES)
+
+
+@dataclass
+class Trajectory:
+    """One recorded episode at the control rate; row k is the state after step k.
+
+    Attributes:
+        dt: Control period, s.
+        state: True state x, (n, 4).
+        estimate: Filter estimate x_hat, (n, 4).
+        road: Road height z_r, (n,), m.
+        body_acc: z_s'', (n,), m/s^2.
+        force: Applied actuator force, (n,), N.
+        rsd: Relative suspension deflection, (n,).
+        rtf: Relative tire force, (n,).
+        reward: Env reward per step, (n,).
+        failed: The episode ended by termination (travel limit or divergence).
+        extra: Anything else a caller wants to keep (not scored).
+    """
+
+    dt: float
+    state: np.ndarray
+    estimate: np.ndarray
+    road: np.ndarray
+    body_acc: np.ndarray
+    force: np.ndarray
+    rsd: np.ndarray
+    rtf: np.ndarray
+    reward: np.ndarray
+    failed: bool = False
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def time(self) -> np.ndarray:
+        """Time at the end of each recorded step, s."""
+        return self.dt * np.arange(1, len(self.body_acc) + 1)
+
+
+def _peak(a: np.ndarray) -> float:
+    return float(np.max(np.abs(a))) if a.size else float("nan")
+
+
+def _rms(a: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(a)))) if a.size else float("nan")
+
+
+def episode_metrics(traj: Trajectory) -> dict[str, float]:
+    """All scalar metrics of one episode (see the module docstring for the keys)."""
+    out: dict[str, float] = {
+        "peak_acc": _peak(traj.body_acc),
+        "rms_acc": _rms(traj.body_acc),
+        "peak_rsd": _peak(traj.rsd),
+        "peak_rtf": _peak(traj.rtf),
+        "rms_rtf": _rms(traj.rtf),
+        "rms_rsd": _rms(traj.rsd),
+        "peak_force": _peak(traj.force),
+        "rms_force": _rms(traj.force),
+    }
+    err = np.asarray(traj.state) - np.asarray(traj.estimate)
+    for i, name in enumerate(STATE_NAMES):
+        out[f"peak_err_{name}"] = _peak(err[:, i]) if err.size else float("nan")
+        out[f"rms_err_{name}"] = _rms(err[:, i]) if err.size else float("nan")
+    out["return"] = float(np.sum(traj.reward))
+    out["steps"] = len(traj.body_acc)
+    out["duration"] = float(len(traj.body_acc) * traj.dt)
+    out["failed"] = bool(traj.failed)
+    return out
+
+
+def aggregate(rows: list[dict[str, float]]) -> dict[str, float]:
+    """Mean over episodes of every numeric metric, plus ``<key>_std`` and ``episodes``.
+
+    ``failed`` becomes ``failure_rate``.
+    """
+    if not rows:
+        raise ValueError("aggregate needs at least one episode")
+    out: dict[str, float] = {}
+    for key in rows[0]:
+        vals = np.array([float(r[key]) for r in rows])
+        if key == "failed":
+            out["failure_rate"] = float(vals.mean())
+            continue
+        out[key] = float(vals.mean())
+        out[f"{key}_std"] = float(vals.std(ddof=1)) if len(rows) > 1 else 0.0
+    out["episodes"] = len(rows)
+    return out

@@ -1,0 +1,249 @@
+"""The nonlinear quarter-car plant, eq. (1)-(3) of the paper.
+
+State ``x = [z_s, z_s', z_u, z_u']`` (m, m/s, m, m/s), absolute displacements
+from static equilibrium. The actuator force ``u`` (N) acts between body and
+wheel, positive pushing the body up; the road height ``z_r`` (m) enters through
+the tire spring.
+
+Two layers:
+
+* numpy functions (``linear_matrices``, ``delta_f``, ``state_matrix``, the
+  forces) that controllers and the filter are designed on;
+* numba kernels (``derivative``, ``integrate_period``) that the single and the
+  batched environment both call, so the physics exists once.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from susp_gym.params import (
+    P_BS,
+    P_BSN,
+    P_KS,
+    P_KSN,
+    P_KT,
+    P_MS,
+    P_MU,
+    P_ODD,
+    QuarterCarParams,
+)
+
+STATE_NAMES: tuple[str, ...] = ("z_s", "z_s_dot", "z_u", "z_u_dot")
+STATE_UNITS: tuple[str, ...] = ("m", "m/s", "m", "m/s")
+
+
+# --------------------------------------------------------------------------- #
+# Design-side model (numpy)
+# --------------------------------------------------------------------------- #
+def spring_force(deflection: np.ndarray | float, params: QuarterCarParams) -> np.ndarray:
+    """Suspension spring force ``f_s = K_s d + K_sn d^3`` (N), ``d = z_s - z_u``."""
+    d = np.asarray(deflection, dtype=np.float64)
+    return params.k_s * d + params.k_sn * d**3
+
+
+def damper_force(velocity: np.ndarray | float, params: QuarterCarParams) -> np.ndarray:
+    """Damper force (N) for the relative velocity ``v = z_s' - z_u'``.
+
+    ``B_s v + B_sn v^2`` as printed in eq. (2), or ``B_s v + B_sn v|v|`` when
+    ``params.damper == "odd"``.
+    """
+    v = np.asarray(velocity, dtype=np.float64)
+    quad = v * np.abs(v) if params.damper == "odd" else v**2
+    return params.b_s * v + params.b_sn * quad
+
+
+def tire_force(z_u: np.ndarray | float, z_r: np.ndarray | float, params: QuarterCarParams) -> np.ndarray:
+    """Dynamic tire force ``f_t = K_t (z_u - z_r)`` (N)."""
+    return params.k_t * (np.asarray(z_u, dtype=np.float64) - np.asarray(z_r, dtype=np.float64))
+
+
+def linear_matrices(params: QuarterCarParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The linear part of eq. (3): ``x' = A_f x + B_f u + E z_r + Δf(x)``.
+
+    Returns:
+        ``(A_f, B_f, E)`` with shapes (4, 4), (4, 1) and (4, 1).
+    """
+    ms, mu, ks, bs, kt = params.m_s, params.m_u, params.k_s, params.b_s, params.k_t
+    a_f = np.array(
+        [
+            [0.0, 1.0, 0.0, 0.0],
+            [-ks / ms, -bs / ms, ks / ms, bs / ms],
+            [0.0, 0.0, 0.0, 1.0],
+            [ks / mu, bs / mu, -(ks + kt) / mu, -bs / mu],
+        ]
+    )
+    b_f = np.array([[0.0], [1.0 / ms], [0.0], [-1.0 / mu]])
+    e = np.array([[0.0], [0.0], [0.0], [kt / mu]])
+    return a_f, b_f, e
+
+
+def nonlinear_force(x: np.ndarray, params: QuarterCarParams) -> np.ndarray:
+    """Nonlinear part of the suspension force, ``K_sn d^3 + B_sn q(v)`` (N), for x of shape (..., 4)."""
+    x = np.asarray(x, dtype=np.float64)
+    d = x[..., 0] - x[..., 2]
+    v = x[..., 1] - x[..., 3]
+    quad = v * np.abs(v) if params.damper == "odd" else v**2
+    return params.k_sn * d**3 + params.b_sn * quad
+
+
+def delta_f(x: np.ndarray, params: QuarterCarParams) -> np.ndarray:
+    """The nonlinear term ``Δf(x)`` of eq. (3), shape (..., 4)."""
+    x = np.asarray(x, dtype=np.float64)
+    fn = nonlinear_force(x, params)
+    out = np.zeros(x.shape, dtype=np.float64)
+    out[..., 1] = -fn / params.m_s
+    out[..., 3] = fn / params.m_u
+    return out
+
+
+def effective_coefficients(x: np.ndarray, params: QuarterCarParams) -> tuple[np.ndarray, np.ndarray]:
+    """Secant stiffness and damping at state x: ``f_s = k_eff d``, ``f_d = b_eff v``.
+
+    These fold the nonlinear terms into a state-dependent linear model (eq. 15).
+    """
+    x = np.asarray(x, dtype=np.float64)
+    d = x[..., 0] - x[..., 2]
+    v = x[..., 1] - x[..., 3]
+    k_eff = params.k_s + params.k_sn * d**2
+    b_eff = params.b_s + params.b_sn * (np.abs(v) if params.damper == "odd" else v)
+    return k_eff, b_eff
+
+
+def state_matrix(x: np.ndarray, params: QuarterCarParams) -> np.ndarray:
+    """The state-dependent matrix ``A_f(x)`` of eq. (15), with ``A_f(x) x = A_f x + Δf(x)``."""
+    k_eff, b_eff = effective_coefficients(np.asarray(x)[..., :4], params)
+    return _a_matrix(float(k_eff), float(b_eff), params.m_s, params.m_u, params.k_t)
+
+
+def _a_matrix(k: float, b: float, ms: float, mu: float, kt: float) -> np.ndarray:
+    return np.array(
+        [
+            [0.0, 1.0, 0.0, 0.0],
+            [-k / ms, -b / ms, k / ms, b / ms],
+            [0.0, 0.0, 0.0, 1.0],
+            [k / mu, b / mu, -(k + kt) / mu, -b / mu],
+        ]
+    )
+
+
+def body_acceleration(x: np.ndarray, u: np.ndarray | float, params: QuarterCarParams) -> np.ndarray:
+    """Body acceleration ``z_s''`` (m/s^2) from eq. (1), for x of shape (..., 4)."""
+    x = np.asarray(x, dtype=np.float64)
+    f = spring_force(x[..., 0] - x[..., 2], params) + damper_force(x[..., 1] - x[..., 3], params)
+    return (np.asarray(u, dtype=np.float64) - f) / params.m_s
+
+
+# --------------------------------------------------------------------------- #
+# Simulation kernels (numba), shared by the single and the batched env
+# --------------------------------------------------------------------------- #
+@njit(cache=True, inline="always")
+def derivative(
+    z_s: float,
+    v_s: float,
+    z_u: float,
+    v_u: float,
+    u: float,
+    z_r: float,
+    w_s: float,
+    w_u: float,
+    p: np.ndarray,
+) -> tuple[float, float, float, float]:
+    """Right-hand side of eq. (1)-(2); ``w_s, w_u`` are process-noise accelerations (m/s^2)."""
+    d = z_s - z_u
+    v = v_s - v_u
+    quad = v * abs(v) if p[P_ODD] > 0.5 else v * v
+    f_susp = p[P_KS] * d + p[P_KSN] * d * d * d + p[P_BS] * v + p[P_BSN] * quad
+    f_t = p[P_KT] * (z_u - z_r)
+    return v_s, (u - f_susp) / p[P_MS] + w_s, v_u, (f_susp - f_t - u) / p[P_MU] + w_u
+
+
+@njit(cache=True)
+def integrate_period(
+    x: np.ndarray,
+    u: float,
+    road: np.ndarray,
+    i0: int,
+    n_sub: int,
+    h: float,
+    w_s: float,
+    w_u: float,
+    p: np.ndarray,
+) -> float:
+    """Advance ``x`` in place by ``n_sub`` RK4 steps of ``h`` seconds with the force held.
+
+    Args:
+        x: State (4,), overwritten.
+        u: Actuator force (N), constant over the period (zero-order hold).
+        road: Road height sampled every ``h / 2`` s; the period starts at sample ``i0``.
+        i0: Index of the period's start in ``road`` (``2 * n_sub * k`` for period k).
+        n_sub: Physics sub-steps per control period.
+        h: Physics step, s.
+        w_s, w_u: Process-noise accelerations on body and wheel, held over the period.
+        p: Packed parameters (``QuarterCarParams.as_array``).
+
+    Returns:
+        The body acceleration ``z_s''`` (m/s^2) at the end of the period.
+    """
+    a0 = x[0]
+    a1 = x[1]
+    a2 = x[2]
+    a3 = x[3]
+    hh = 0.5 * h
+    for j in range(n_sub):
+        r0 = road[i0 + 2 * j]
+        r1 = road[i0 + 2 * j + 1]
+        r2 = road[i0 + 2 * j + 2]
+        k10, k11, k12, k13 = derivative(a0, a1, a2, a3, u, r0, w_s, w_u, p)
+        k20, k21, k22, k23 = derivative(a0 + hh * k10, a1 + hh * k11, a2 + hh * k12, a3 + hh * k13, u, r1, w_s, w_u, p)
+        k30, k31, k32, k33 = derivative(a0 + hh * k20, a1 + hh * k21, a2 + hh * k22, a3 + hh * k23, u, r1, w_s, w_u, p)
+        k40, k41, k42, k43 = derivative(a0 + h * k30, a1 + h * k31, a2 + h * k32, a3 + h * k33, u, r2, w_s, w_u, p)
+        s = h / 6.0
+        a0 += s * (k10 + 2.0 * k20 + 2.0 * k30 + k40)
+        a1 += s * (k11 + 2.0 * k21 + 2.0 * k31 + k41)
+        a2 += s * (k12 + 2.0 * k22 + 2.0 * k32 + k42)
+        a3 += s * (k13 + 2.0 * k23 + 2.0 * k33 + k43)
+    x[0] = a0
+    x[1] = a1
+    x[2] = a2
+    x[3] = a3
+    _, acc, _, _ = derivative(a0, a1, a2, a3, u, road[i0 + 2 * n_sub], w_s, w_u, p)
+    return acc
+
+
+def simulate(
+    params: QuarterCarParams,
+    road: np.ndarray,
+    forces: np.ndarray,
+    n_sub: int,
+    h: float,
+    x0: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Open-loop simulation with a force sequence held over each control period.
+
+    Args:
+        params: The car.
+        road: Road heights every ``h / 2`` s, at least ``2 * n_sub * len(forces) + 1`` samples.
+        forces: Force per control period, N.
+        n_sub: Physics sub-steps per control period.
+        h: Physics step, s.
+        x0: Initial state, zeros by default (the paper's ``x(0)``).
+
+    Returns:
+        ``(states, body_acc)``: states of shape (n + 1, 4) at the period boundaries
+        and the body acceleration at the end of each period, shape (n,).
+    """
+    forces = np.asarray(forces, dtype=np.float64).reshape(-1)
+    n = forces.size
+    if road.size < 2 * n_sub * n + 1:
+        raise ValueError(f"road has {road.size} samples, need {2 * n_sub * n + 1} for {n} periods")
+    p = params.as_array()
+    x = np.zeros(4) if x0 is None else np.array(x0, dtype=np.float64)
+    states = np.empty((n + 1, 4))
+    acc = np.empty(n)
+    states[0] = x
+    for k in range(n):
+        acc[k] = integrate_period(x, forces[k], road, 2 * n_sub * k, n_sub, h, 0.0, 0.0, p)
+        states[k + 1] = x
+    return states, acc
