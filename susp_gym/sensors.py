@@ -18,9 +18,11 @@ SENSOR_NAMES: tuple[str, ...] = ("deflection", "relative_velocity")
 SENSOR_UNITS: tuple[str, ...] = ("m", "m/s")
 
 # Defaults chosen so the filter's estimation errors on the paper road are of the
-# order of Table 2 (docs/REPRODUCTION.md): a 1 mm / 1 cm/s class LVDT and
-# velocity pick-up, typical of suspension-test instrumentation.
-DEFAULT_SENSOR_STD = (1.0e-3, 1.0e-2)
+# order of Table 2 (docs/REPRODUCTION.md): with 2 mm and 2 cm/s the wheel-state
+# errors match Table 2 within a factor 1.5; the body-state errors are about 3x
+# smaller than the paper's. A 2 mm / 2 cm/s class is a plain suspension
+# potentiometer and a differentiated or coil velocity pick-up.
+DEFAULT_SENSOR_STD = (2.0e-3, 2.0e-2)
 
 
 @njit(cache=True)

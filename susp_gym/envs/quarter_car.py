@@ -120,7 +120,7 @@ class QuarterCarActiveEnv(gym.Env):
     | `params`              | Table 1              | the plant's `QuarterCarParams`                                 |
     | `nominal_params`      | `params`             | the filter's (and controllers') model of the car               |
     | `road`                | `"paper"`            | a `susp_gym.road.Road` or a road name                          |
-    | `sensor_std`          | `(1e-3, 1e-2)`       | sensor noise std: deflection (m), relative velocity (m/s)      |
+    | `sensor_std`          | `(2e-3, 2e-2)`       | sensor noise std: deflection (m), relative velocity (m/s)      |
     | `process_std`         | `(0, 0)`             | process-noise accelerations on body and wheel, m/s^2           |
     | `kf_q`, `kf_r`        | derived              | filter covariance diagonals (Q: 4, R: 2)                       |
     | `terminate_on_travel` | `True`               | end the episode when |RSD| >= 1                                |
