@@ -16,6 +16,7 @@ import numpy as np
 
 from susp_gym import core
 from susp_gym.params import DAMPER_FORMS, N_PARAMS, QuarterCarParams
+from susp_gym.randomization import parse_ranges, sample_params
 from susp_gym.reward import WEIGHT_ORDER, weights_array
 from susp_gym.road import PaperRoad, Road
 from susp_gym.sensors import DEFAULT_SENSOR_STD
@@ -77,6 +78,7 @@ class EnvConfig:
     damper: str | None = None
     params: QuarterCarParams = field(default_factory=QuarterCarParams)
     nominal_params: QuarterCarParams | None = None
+    randomize: Any = False
     road: Road | str = "paper"
     sensor_std: Any = DEFAULT_SENSOR_STD
     process_std: Any = DEFAULT_PROCESS_STD
@@ -111,6 +113,8 @@ class EnvConfig:
                 self.nominal_params = self.nominal_params.replace(damper=self.damper)
         if self.nominal_params is None:
             self.nominal_params = self.params
+        # Absolute intervals around `params`; None when off (then reset draws nothing).
+        self.param_ranges = parse_ranges(self.randomize, self.params)
         if self.episode_seconds is not None:
             self.episode_seconds = _positive("episode_seconds", self.episode_seconds, "s")
         self.road = make_road(self.road, self.episode_seconds)
@@ -162,6 +166,15 @@ class EnvConfig:
         if not np.all(np.isfinite(z)):
             raise ValueError(f"road {self.road!r} returned non-finite heights")
         return z
+
+    def draw_params(self, rng: np.random.Generator) -> QuarterCarParams:
+        """The plant's parameters for an episode: ``params``, or a draw from the ranges when randomising."""
+        return sample_params(self.params, self.param_ranges, rng)
+
+    @staticmethod
+    def pack_true_params(cfg: np.ndarray, params: QuarterCarParams) -> None:
+        """Write the plant's parameters into a packed configuration; the nominal block is left alone."""
+        cfg[core.C_P_TRUE : core.C_P_TRUE + N_PARAMS] = params.as_array()
 
     def vector(self) -> np.ndarray:
         """The packed configuration (layout ``core.C_*``)."""

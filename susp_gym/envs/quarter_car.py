@@ -79,7 +79,10 @@ class QuarterCarActiveEnv(gym.Env):
 
     At rest at static equilibrium, ``x(0) = 0`` as in the paper; the filter
     starts at ``x_hat(0) = 0`` with a small covariance. Randomness comes only from
-    the sensor (and optional process) noise, drawn from ``np_random``.
+    the sensor (and optional process) noise, drawn from ``np_random``, and, with
+    ``randomize``, from the plant's parameters, drawn at reset from ``np_random``
+    and reported in ``info["params"]``. The filter and ``nominal_params`` stay
+    on the nominal model: randomisation is a model mismatch.
 
     ## Episode End
 
@@ -119,6 +122,9 @@ class QuarterCarActiveEnv(gym.Env):
     | `damper`              | `None` (`"printed"`) | `"printed"` (`B_sn v^2`, eq. 2) or `"odd"` (`B_sn v|v|`)       |
     | `params`              | Table 1              | the plant's `QuarterCarParams`                                 |
     | `nominal_params`      | `params`             | the filter's (and controllers') model of the car               |
+    | `randomize`           | `False`              | `True`: draw the plant's parameters at every reset (m_s +/-20 %, |
+    |                       |                      | k_s, k_sn, b_s, b_sn +/-15 % around `params`); or a dict        |
+    |                       |                      | `{name: half-width or (low, high)}`, see `susp_gym.randomization` |
     | `road`                | `"paper"`            | a `susp_gym.road.Road` or a road name                          |
     | `sensor_std`          | `(2e-3, 2e-2)`       | sensor noise std: deflection (m), relative velocity (m/s)      |
     | `process_std`         | `(0, 0)`             | process-noise accelerations on body and wheel, m/s^2           |
@@ -168,6 +174,9 @@ class QuarterCarActiveEnv(gym.Env):
         if options:
             raise ValueError(f"reset takes no options, got {sorted(options)}")
         self._road = self.config.sample_road(self.np_random)
+        # Model mismatch: a new truth for the plant; the nominal block of the config never changes.
+        self._true_params = self.config.draw_params(self.np_random)
+        self.config.pack_true_params(self._cfg, self._true_params)
         zeros = np.zeros(4)
         core.reset_kernel(self._st, zeros, zeros, np.array(DEFAULT_KF_P0))
         self._noise_j = NOISE_BLOCK
@@ -176,7 +185,7 @@ class QuarterCarActiveEnv(gym.Env):
         info = {
             "state": self._st[core.S_X : core.S_X + 4].copy(),
             "road": float(self._road[0]),
-            "params": self.config.params,
+            "params": self._true_params,
         }
         return obs, info
 
