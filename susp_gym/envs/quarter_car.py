@@ -226,7 +226,7 @@ class QuarterCarActiveEnv(gym.Env):
             self._ready = False
         elif terminated:
             self._ready = False
-        truncated = st[core.S_K] >= self._n_steps and not terminated
+        truncated = bool(st[core.S_K] >= self._n_steps) and not terminated
         info = {
             "state": state,
             "road": zr,
