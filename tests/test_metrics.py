@@ -1,0 +1,62 @@
+"""Metrics on signals with known answers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from susp_gym.metrics import Trajectory, aggregate, episode_metrics
+
+
+def make_traj(n=1000, dt=0.01, **overrides):
+    t = dt * np.arange(1, n + 1)
+    fields = dict(
+        dt=dt,
+        state=np.zeros((n, 4)),
+        estimate=np.zeros((n, 4)),
+        road=np.zeros(n),
+        body_acc=np.zeros(n),
+        force=np.zeros(n),
+        rsd=np.zeros(n),
+        rtf=np.zeros(n),
+        reward=np.ones(n),
+    )
+    fields.update(overrides)
+    return Trajectory(**fields), t
+
+
+def test_sine_peak_and_rms():
+    n = 1000
+    t = 0.01 * np.arange(1, n + 1)
+    acc = 2.0 * np.sin(2 * np.pi * 1.0 * t)  # whole periods: RMS = A / sqrt(2)
+    traj, _ = make_traj(n, body_acc=acc, rtf=-0.5 * np.ones(n), rsd=0.25 * np.sin(2 * np.pi * t))
+    m = episode_metrics(traj)
+    assert m["peak_acc"] == pytest.approx(2.0, rel=1e-3)
+    assert m["rms_acc"] == pytest.approx(2.0 / np.sqrt(2), rel=1e-9)
+    assert m["peak_rtf"] == 0.5 and m["rms_rtf"] == 0.5
+    assert m["peak_rsd"] == pytest.approx(0.25, rel=1e-3)
+    assert m["steps"] == n and m["duration"] == pytest.approx(10.0)
+    assert m["return"] == pytest.approx(n)
+
+
+def test_estimation_errors_per_state():
+    n = 400
+    state = np.zeros((n, 4))
+    est = np.zeros((n, 4))
+    est[:, 1] = 0.1  # constant error on z_s'
+    est[::2, 3] = 1.0  # error 1 on half the samples of z_u'
+    traj, _ = make_traj(n, state=state, estimate=est)
+    m = episode_metrics(traj)
+    assert m["rms_err_z_s_dot"] == pytest.approx(0.1) and m["peak_err_z_s_dot"] == pytest.approx(0.1)
+    assert m["rms_err_z_u_dot"] == pytest.approx(np.sqrt(0.5)) and m["peak_err_z_u_dot"] == 1.0
+    assert m["rms_err_z_s"] == 0.0
+
+
+def test_aggregate_mean_std_and_failure_rate():
+    rows = [{"rms_acc": 1.0, "failed": False}, {"rms_acc": 3.0, "failed": True}]
+    agg = aggregate(rows)
+    assert agg["rms_acc"] == 2.0
+    assert agg["rms_acc_std"] == pytest.approx(np.sqrt(2.0))
+    assert agg["failure_rate"] == 0.5 and agg["episodes"] == 2
+    with pytest.raises(ValueError):
+        aggregate([])
