@@ -292,6 +292,136 @@ def kf_step(
 KF_WORK_SIZE = 160
 
 
+# --------------------------------------------------------------------------- #
+# Road-free filter in relative coordinates (DOMAIN.md section 2)
+# --------------------------------------------------------------------------- #
+H_RELATIVE = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, -1.0]])
+"""The two sensors of eq. (17) in the relative state ``[z_s - z_u, z_s', z_u - z_r, z_u']``."""
+
+RELATIVE_STATE_NAMES: tuple[str, ...] = ("deflection", "z_s_dot", "tire_deflection", "z_u_dot")
+
+# Scale of the unknown road velocity, m/s. The paper road's vertical velocity peaks at
+# 0.15 m/s (RMS 0.057); a white stand-in for a smooth, correlated signal must be larger
+# than its RMS or the filter trusts the model too long between the bump's slopes. 0.3 m/s
+# keeps the velocity errors within 1.6x of Table 2 (tests/test_filters.py).
+DEFAULT_ROAD_VELOCITY_STD = 0.3
+# Model-error floor of the road-free filter (discrete Q diagonal, relative-state units squared).
+# Smaller than the known-road floor: there is no held-road error to cover, the road enters only
+# through its velocity (covered by road_free_q), what remains is the secant linearisation.
+DEFAULT_ROAD_FREE_Q_FLOOR = (1e-8, 1e-7, 1e-8, 1e-5)
+
+
+@njit(cache=True)
+def fill_model_relative(xr: np.ndarray, p: np.ndarray, a: np.ndarray, g: np.ndarray) -> None:
+    """Write ``A_r(x_hat)`` (4, 4) and the force column ``B_r`` (4, 1) of the relative model.
+
+    With ``x_r = [d, z_s', e, z_u']``, ``d = z_s - z_u``, ``e = z_u - z_r`` and
+    the secant coefficients ``k = K_s + K_sn d^2``, ``b`` (as in :func:`fill_model`):
+
+        d'    = z_s' - z_u'
+        z_s'' = (u - k d - b (z_s' - z_u')) / m_s
+        e'    = z_u' - z_r'                       (z_r' enters as process noise)
+        z_u'' = (k d + b (z_s' - z_u') - K_t e - u) / m_u
+
+    The road appears only through its velocity, which the filter does not know.
+    """
+    d = xr[0]
+    v = xr[1] - xr[3]
+    k = p[P_KS] + p[P_KSN] * d * d
+    b = p[P_BS] + p[P_BSN] * abs(v) if p[P_ODD] > 0.5 else p[P_BS] + p[P_BSN] * v
+    ms = p[P_MS]
+    mu = p[P_MU]
+    kt = p[P_KT]
+    for i in range(4):
+        for j in range(4):
+            a[i, j] = 0.0
+    a[0, 1] = 1.0
+    a[0, 3] = -1.0
+    a[1, 0] = -k / ms
+    a[1, 1] = -b / ms
+    a[1, 3] = b / ms
+    a[2, 3] = 1.0
+    a[3, 0] = k / mu
+    a[3, 1] = b / mu
+    a[3, 2] = -kt / mu
+    a[3, 3] = -b / mu
+    for i in range(4):
+        g[i, 0] = 0.0
+    g[1, 0] = 1.0 / ms
+    g[3, 0] = -1.0 / mu
+
+
+@njit(cache=True)
+def kf_step_road_free(
+    xhat: np.ndarray,
+    cov: np.ndarray,
+    u_prev: float,
+    y: np.ndarray,
+    dt: float,
+    p: np.ndarray,
+    q: np.ndarray,
+    r: np.ndarray,
+    work: np.ndarray,
+) -> None:
+    """One cycle of the road-free filter on ``x_r = [z_s - z_u, z_s', z_u - z_r, z_u']``.
+
+    Same predictor and update as :func:`kf_step` (:func:`kf_predict`,
+    :func:`kf_update`), on the relative model of :func:`fill_model_relative`
+    with the force as the only known input; the unknown road velocity is
+    covered by ``q`` (see :func:`road_free_q`).
+
+    Args:
+        xhat: (4,) relative estimate, updated in place.
+        cov: (4, 4) covariance, updated in place.
+        u_prev: Force applied over the last period, N.
+        y: (2,) measurement (deflection, relative velocity) at the end of the period.
+        dt: Sample time, s.
+        p: Packed parameters of the filter's (nominal) model.
+        q: (4,) diagonal of the discrete process-noise covariance.
+        r: (2,) diagonal of the measurement-noise covariance.
+        work: Scratch of at least ``KF_WORK_SIZE`` floats.
+    """
+    a = work[128:144].reshape((4, 4))
+    g = work[144:148].reshape((4, 1))
+    inputs = work[152:153]
+    fill_model_relative(xhat, p, a, g)
+    inputs[0] = u_prev
+    kf_predict(xhat, cov, a, g, inputs, dt, q, work)
+    kf_update(xhat, cov, y, H_RELATIVE, r, work)
+
+
+def road_free_q(params: QuarterCarParams, dt: float, road_velocity_std: float, floor: np.ndarray) -> np.ndarray:
+    """Discrete process-noise diagonal of the road-free filter.
+
+    The road velocity ``w = z_r'`` is modelled as white, held over a period,
+    with standard deviation ``road_velocity_std`` (m/s). It drives the relative
+    state through ``Gamma_w = int_0^dt expm(A_r s) ds [0, 0, -1, 0]^T`` (the
+    linear model at rest), so ``Q = diag(floor) + road_velocity_std^2 diag(Gamma_w Gamma_w^T)``.
+
+    Args:
+        params: The filter's (nominal) model.
+        dt: Sample time, s.
+        road_velocity_std: Scale of the unknown road velocity, m/s.
+        floor: (4,) model-error floor added to the diagonal.
+    """
+    a = np.empty((4, 4))
+    g = np.empty((4, 1))
+    fill_model_relative(np.zeros(4), params.as_array(), a, g)
+    phi = np.empty((4, 4))
+    gam = np.empty((4, 1))
+    zoh_discretize(a, np.array([[0.0], [0.0], [-1.0], [0.0]]), float(dt), phi, gam, np.zeros(N_WORK))
+    return np.asarray(floor, dtype=np.float64).reshape(4) + road_velocity_std**2 * gam[:, 0] ** 2
+
+
+def to_relative(x: np.ndarray, z_r: np.ndarray | float) -> np.ndarray:
+    """Absolute state(s) ``(..., 4)`` and road height(s) to ``[z_s - z_u, z_s', z_u - z_r, z_u']``."""
+    x = np.asarray(x, dtype=np.float64)
+    out = x.copy()
+    out[..., 0] = x[..., 0] - x[..., 2]
+    out[..., 2] = x[..., 2] - np.asarray(z_r, dtype=np.float64)
+    return out
+
+
 class KalmanFilter:
     """The paper's known-road Kalman filter as a plain object.
 
