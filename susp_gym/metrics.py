@@ -14,6 +14,9 @@ rms_rtf         RMS of RTF                                             -
 rms_rsd         RMS of RSD                                             -
 peak_force      max |u|                                                N
 rms_force       RMS of u                                               N
+wk_rms_acc      ISO 2631-1 Wk-weighted RMS of z_s''                    m/s^2
+vdv             ISO 2631-1 vibration dose value of Wk-weighted z_s''   m/s^1.75
+comfort_band    ISO 2631-1 Annex C band of wk_rms_acc, 0..5            -
 peak_err_<s>    max |x - x_hat| per state (Table 2, "Peak")            SI
 rms_err_<s>     RMS of x - x_hat per state (Table 2, "RMS")            SI
 steps           recorded control steps                                 -
@@ -22,6 +25,12 @@ failed          the episode ended by the travel limit or divergence    bool
 ==============  =====================================================  =======
 
 ``<s>`` is one of ``z_s``, ``z_s_dot``, ``z_u``, ``z_u_dot`` (the paper's x1..x4).
+
+The comfort metrics come from :mod:`susp_gym.comfort`: the body acceleration,
+recorded at the control rate, is upsampled to 1 kHz and weighted with Wk there
+(accurate to 0.3 % up to 16 Hz from a 100 Hz record). ``comfort_band`` indexes
+``susp_gym.comfort.COMFORT_LABELS`` (0 "not uncomfortable" .. 5 "extremely
+uncomfortable"); :func:`aggregate` gives the band of the mean ``wk_rms_acc``.
 """
 
 from __future__ import annotations
@@ -30,6 +39,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from susp_gym.comfort import comfort_band, vdv, wk_weight
 from susp_gym.plant import STATE_NAMES
 
 TABLE3_KEYS: tuple[str, ...] = ("peak_acc", "rms_acc", "peak_rsd", "peak_rtf", "rms_rtf")
@@ -92,6 +102,12 @@ def episode_metrics(traj: Trajectory) -> dict[str, float]:
         "peak_force": _peak(traj.force),
         "rms_force": _rms(traj.force),
     }
+    # A diverged episode records accelerations up to 1e300: its dose overflows to inf, as it should.
+    with np.errstate(over="ignore", invalid="ignore"):
+        a_w, fs_w = wk_weight(np.asarray(traj.body_acc, dtype=np.float64), 1.0 / traj.dt)
+        out["wk_rms_acc"] = _rms(a_w)
+        out["vdv"] = vdv(a_w, fs_w)
+    out["comfort_band"] = comfort_band(out["wk_rms_acc"])
     err = np.asarray(traj.state) - np.asarray(traj.estimate)
     for i, name in enumerate(STATE_NAMES):
         out[f"peak_err_{name}"] = _peak(err[:, i]) if err.size else float("nan")
@@ -118,5 +134,7 @@ def aggregate(rows: list[dict[str, float]]) -> dict[str, float]:
             continue
         out[key] = float(vals.mean())
         out[f"{key}_std"] = float(vals.std(ddof=1)) if len(rows) > 1 else 0.0
+    if "comfort_band" in out and "wk_rms_acc" in out:
+        out["comfort_band"] = comfort_band(out["wk_rms_acc"])  # a band of the mean, not a mean of bands
     out["episodes"] = len(rows)
     return out

@@ -9,9 +9,15 @@ may be as slow to evaluate as it likes.
 
 from __future__ import annotations
 
+import math
+import os
 from abc import ABC, abstractmethod
+from pathlib import Path
+from typing import Any
 
 import numpy as np
+from scipy.fft import irfft, next_fast_len
+from scipy.signal import lfilter
 
 
 class Road(ABC):
@@ -84,3 +90,487 @@ class PaperRoad(Road):
             default=0.0,
         )
         return z + d
+
+
+# --------------------------------------------------------------------------- #
+# ISO 8608 random roads
+# --------------------------------------------------------------------------- #
+
+ISO8608_CLASSES: tuple[str, ...] = ("A", "B", "C", "D", "E", "F", "G", "H")
+# ISO 8608 (DOMAIN.md section 4): geometric-mean displacement PSD at n0 per class,
+# m^3 (= m^2 / (cycles/m)). The class bounds are these values times 2 and / 2;
+# the mean, not the upper bound, is the class's representative road.
+ISO8608_GD0: dict[str, float] = {c: 16e-6 * 4.0**i for i, c in enumerate(ISO8608_CLASSES)}
+ISO8608_N0 = 0.1  # cycles/m, reference spatial frequency (ISO 8608)
+ISO8608_WAVINESS = 2.0  # exponent w of Gd(n) = Gd(n0) (n / n0)^-w (ISO 8608)
+# ISO 8608's classification range: octave bands centred on 2^k cycles/m from
+# 1/64 to 2, whose outer edges are 0.0156 / sqrt(2) and 2 sqrt(2).
+ISO8608_N_MIN = 0.011  # cycles/m
+ISO8608_N_MAX = 2.83  # cycles/m
+# Cut-on of the first-order filtered white noise (DOMAIN.md section 4): low enough
+# that Gd(n) keeps its n^-2 shape over the classification range (using n0 here
+# would remove half the power at 0.1 cycles/m).
+ISO8608_N00 = 0.011  # cycles/m
+ISO8608_METHODS: tuple[str, ...] = ("sinusoids", "filtered_noise")
+DEFAULT_SPEED = 20.0  # m/s (72 km/h): a country road; ISO roads, bumps and potholes use it
+DEFAULT_FADE_IN = 1.0  # s: one body period (about 1 Hz); starts the car gently on a random road
+
+
+def iso8608_psd(n: np.ndarray | float, road_class: str) -> np.ndarray:
+    """ISO 8608 one-sided displacement PSD ``Gd(n) = Gd(n0) (n / n0)^-2`` (m^3).
+
+    Args:
+        n: Spatial frequency, cycles/m (> 0).
+        road_class: ``"A"`` to ``"H"``.
+    """
+    gd0 = ISO8608_GD0[_iso_class(road_class)]
+    return gd0 * (np.asarray(n, dtype=np.float64) / ISO8608_N0) ** (-ISO8608_WAVINESS)
+
+
+def _iso_class(road_class: str) -> str:
+    if not isinstance(road_class, str) or road_class.upper() not in ISO8608_CLASSES:
+        raise ValueError(f"road_class must be one of {list(ISO8608_CLASSES)}, got {road_class!r}")
+    return road_class.upper()
+
+
+def _check_positive(name: str, value: Any, unit: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name} must be a number in {unit}, got {value!r}")
+    value = float(value)
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be a finite number > 0 {unit}, got {value}")
+    return value
+
+
+def _check_nonnegative(name: str, value: Any, unit: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name} must be a number in {unit}, got {value!r}")
+    value = float(value)
+    if not (math.isfinite(value) and value >= 0):
+        raise ValueError(f"{name} must be a finite number >= 0 {unit}, got {value}")
+    return value
+
+
+def _fade(t: np.ndarray, fade_in: float) -> np.ndarray:
+    """Raised-cosine ramp from 0 to 1 over ``fade_in`` s: zero height and slope at t = 0."""
+    if fade_in <= 0:
+        return np.ones_like(t)
+    r = np.clip(t / fade_in, 0.0, 1.0)
+    return 0.5 - 0.5 * np.cos(np.pi * r)
+
+
+class ISO8608Road(Road):
+    """A random road of ISO 8608 class A to H, driven at constant speed.
+
+    The profile is a realisation of the one-sided displacement PSD
+    ``Gd(n) = Gd(n0) (n / n0)^-2`` with the class's geometric-mean ``Gd(n0)``
+    (:data:`ISO8608_GD0`) and ``n0 = 0.1`` cycles/m. It is generated in space,
+    on a grid of step ``dx``, and driven at ``speed``: ``z_r(t) = z(speed t)``,
+    so a spatial frequency ``n`` (cycles/m) excites the car at ``speed n`` Hz and
+    the time-domain PSD is ``Gd(f / speed) / speed``.
+
+    Two generators (``method``):
+
+    - ``"sinusoids"`` (default): ``z(x) = sum_i sqrt(2 Gd(n_i) dn) cos(2 pi n_i x + phi_i)``
+      over ``n_min <= n_i <= n_max`` on the uniform grid ``n_i = i dn``, phases
+      uniform in [0, 2 pi). The sum is synthesised with one inverse real FFT over
+      a profile of length ``1 / dn >= max(speed * duration + margin, 2 / n_min)``,
+      so it costs about a millisecond for a 15 s episode.
+    - ``"filtered_noise"``: first-order filtered white noise
+      ``dz/dx = -2 pi n00 z + noise`` with the cut-on ``n00 = 0.011`` cycles/m,
+      discretised exactly (an AR(1) recursion, started in its stationary
+      distribution). Its PSD is ``Gd(n0) n0^2 / (n^2 + n00^2)``: ``Gd(n)`` for
+      ``n >> n00``, with no upper cut-off.
+
+    Between grid points the profile is interpolated linearly; with the default
+    ``dx = 1 / (32 n_max)`` this lowers the amplitude at ``n_max`` by 0.3 %.
+    A raised-cosine fade-in over the first ``fade_in`` seconds starts the road at
+    zero height and slope, so that the car, at rest at ``z_r = 0``, is not kicked
+    by a step; set ``fade_in=0`` for the raw profile.
+
+    Each :meth:`reset` draws a new realisation from the generator it is given
+    (the env's ``np_random``), unless ``seed`` is given: then every reset
+    returns the same realisation, the one of ``numpy.random.default_rng(seed)``.
+
+    Args:
+        road_class: ``"A"`` (very good) to ``"H"`` (very poor).
+        speed: Driving speed, m/s.
+        duration: Length of the road in seconds.
+        method: ``"sinusoids"`` or ``"filtered_noise"``.
+        n_min: Lowest spatial frequency, cycles/m (``"sinusoids"`` only).
+        n_max: Highest spatial frequency, cycles/m (``"sinusoids"`` only).
+        dx: Spatial grid step, m; ``None`` for ``1 / (32 n_max)``.
+        fade_in: Length of the fade-in, s (0 for none).
+        seed: Fix the realisation to this seed; ``None`` draws a new one per reset.
+    """
+
+    def __init__(
+        self,
+        road_class: str = "C",
+        speed: float = DEFAULT_SPEED,
+        duration: float = 15.0,
+        *,
+        method: str = "sinusoids",
+        n_min: float = ISO8608_N_MIN,
+        n_max: float = ISO8608_N_MAX,
+        dx: float | None = None,
+        fade_in: float = DEFAULT_FADE_IN,
+        seed: int | None = None,
+    ) -> None:
+        self.road_class = _iso_class(road_class)
+        self.name = f"iso8608-{self.road_class}"
+        self.speed = _check_positive("speed", speed, "m/s")
+        self.duration = _check_positive("duration", duration, "s")
+        if method not in ISO8608_METHODS:
+            raise ValueError(f"method must be one of {list(ISO8608_METHODS)}, got {method!r}")
+        self.method = method
+        self.n_min = _check_positive("n_min", n_min, "cycles/m")
+        self.n_max = _check_positive("n_max", n_max, "cycles/m")
+        if self.n_min >= self.n_max:
+            raise ValueError(f"n_min must be < n_max, got n_min={self.n_min}, n_max={self.n_max} cycles/m")
+        self.dx = 1.0 / (32.0 * self.n_max) if dx is None else _check_positive("dx", dx, "m")
+        if self.dx * self.n_max > 0.25:
+            raise ValueError(
+                f"dx must be <= 0.25 / n_max = {0.25 / self.n_max:.4g} m (4 points per shortest wave), got {self.dx}"
+            )
+        self.fade_in = _check_nonnegative("fade_in", fade_in, "s")
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
+            raise ValueError(f"seed must be None or an integer >= 0, got {seed!r}")
+        self.seed = None if seed is None else int(seed)
+        self._profile: np.ndarray | None = None
+        if self.seed is not None:
+            self._profile = self.generate(np.random.default_rng(self.seed))
+
+    @property
+    def gd0(self) -> float:
+        """``Gd(n0)`` of the class, m^3."""
+        return ISO8608_GD0[self.road_class]
+
+    def psd(self, n: np.ndarray | float) -> np.ndarray:
+        """The target one-sided displacement PSD of this generator, m^3, at ``n`` cycles/m.
+
+        ``Gd(n)`` inside ``[n_min, n_max]`` and 0 outside for ``"sinusoids"``;
+        ``Gd(n0) n0^2 / (n^2 + n00^2)`` for ``"filtered_noise"``.
+        """
+        n = np.asarray(n, dtype=np.float64)
+        if self.method == "filtered_noise":
+            return self.gd0 * ISO8608_N0**2 / (n**2 + ISO8608_N00**2)
+        inside = (n >= self.n_min) & (n <= self.n_max)
+        return np.where(inside, self.gd0 * (np.where(inside, n, 1.0) / ISO8608_N0) ** -ISO8608_WAVINESS, 0.0)
+
+    def profile_length(self) -> float:
+        """Length (m) of road needed for the episode, with 1 s of margin."""
+        return self.speed * (self.duration + 1.0)
+
+    def generate(self, rng: np.random.Generator, length: float | None = None) -> np.ndarray:
+        """One realisation of the profile on the grid ``x = dx * arange(N)``, m.
+
+        Args:
+            rng: The generator every random draw is taken from.
+            length: Profile length, m; ``None`` for :meth:`profile_length`.
+        """
+        length = self.profile_length() if length is None else _check_positive("length", length, "m")
+        if self.method == "filtered_noise":
+            n_pts = math.ceil(length / self.dx) + 1
+            a = math.exp(-2.0 * math.pi * ISO8608_N00 * self.dx)
+            var = self.gd0 * ISO8608_N0**2 * math.pi / (2.0 * ISO8608_N00)  # integral of psd over n > 0
+            eps = rng.standard_normal(n_pts)
+            # Exact discretisation of the first-order filter: an AR(1) with the
+            # continuous process's variance, started in its stationary law.
+            z0 = math.sqrt(var) * eps[0]
+            tail = lfilter([math.sqrt(var * (1.0 - a * a))], [1.0, -a], eps[1:], zi=[a * z0])[0]
+            return np.concatenate(([z0], tail))
+        # A periodic profile of length >= 2 / n_min keeps at least two lines below
+        # n_min's octave edge, so the long waves that carry most of the
+        # displacement are not lost on a short episode.
+        n_fft = next_fast_len(math.ceil(max(length, 2.0 / self.n_min) / self.dx))
+        dn = 1.0 / (n_fft * self.dx)
+        k = np.arange(math.ceil(self.n_min / dn), math.floor(self.n_max / dn) + 1)
+        k = k[(k > 0) & (k < n_fft // 2)]
+        amp = np.sqrt(2.0 * self.psd(k * dn) * dn)
+        phase = rng.uniform(0.0, 2.0 * np.pi, size=k.size)
+        spec = np.zeros(n_fft // 2 + 1, dtype=np.complex128)
+        spec[k] = 0.5 * n_fft * amp * np.exp(1j * phase)  # irfft's 1/N and the two-sided half
+        return irfft(spec, n=n_fft)
+
+    def reset(self, rng: np.random.Generator) -> None:
+        """Draw a new realisation from ``rng``, unless the road was given a ``seed``."""
+        if self.seed is None:
+            self._profile = self.generate(rng)
+
+    def height(self, t: np.ndarray) -> np.ndarray:
+        if self._profile is None:
+            raise RuntimeError(f"{self.name}: call reset(rng) to draw a realisation before asking for heights")
+        t = np.asarray(t, dtype=np.float64)
+        x = self.speed * t
+        grid_end = (self._profile.size - 1) * self.dx
+        if np.any(x > grid_end + 1e-9) or np.any(x < 0):
+            raise ValueError(
+                f"{self.name}: heights exist for 0 <= t <= {grid_end / self.speed:.3f} s, "
+                f"got t in [{t.min():.3f}, {t.max():.3f}] s; make the road longer (duration)"
+            )
+        z = np.interp(x, self.dx * np.arange(self._profile.size), self._profile)
+        return z * _fade(t, self.fade_in)
+
+    def __repr__(self) -> str:
+        fixed = "" if self.seed is None else f", seed={self.seed}"
+        return (
+            f"ISO8608Road(class={self.road_class!r}, speed={self.speed}, duration={self.duration}, "
+            f"method={self.method!r}{fixed})"
+        )
+
+
+# --------------------------------------------------------------------------- #
+# Single events, sine, and user roads
+# --------------------------------------------------------------------------- #
+
+DEFAULT_EVENT_HEIGHT = 0.1  # m: the height of the paper's bump and pothole (eq. 25)
+DEFAULT_EVENT_LENGTH = 5.0  # m: a long speed hump; 0.25 s at 20 m/s, a 4 Hz excitation
+DEFAULT_EVENT_START = 1.0  # s of flat road before the event
+DEFAULT_EVENT_SETTLE = 4.0  # s after the event: the passive body decays by ~1e-3 (1 Hz, 30 % damping)
+
+
+class BumpRoad(Road):
+    """A single cosine bump on a flat road, driven at constant speed.
+
+    ``z_r = height (1 - cos(2 pi x / length)) / 2`` for ``0 <= x <= length``
+    with ``x = speed (t - start)``, and 0 elsewhere: a smooth hump whose height
+    and slope are zero at both ends.
+
+    Args:
+        height: Height of the bump, m (> 0).
+        length: Length of the bump along the road, m.
+        speed: Driving speed, m/s.
+        start: Time at which the wheel reaches the bump, s.
+        duration: Length of the road, s; ``None`` for ``start + length / speed + 4``
+            (the body settles in 4 s).
+    """
+
+    name = "bump"
+    sign = 1.0
+
+    def __init__(
+        self,
+        height: float = DEFAULT_EVENT_HEIGHT,
+        length: float = DEFAULT_EVENT_LENGTH,
+        speed: float = DEFAULT_SPEED,
+        start: float = DEFAULT_EVENT_START,
+        duration: float | None = None,
+    ) -> None:
+        self.event_height = _check_positive("height", height, "m")
+        self.length = _check_positive("length", length, "m")
+        self.speed = _check_positive("speed", speed, "m/s")
+        self.start = _check_nonnegative("start", start, "s")
+        end = self.start + self.length / self.speed
+        self.duration = end + DEFAULT_EVENT_SETTLE if duration is None else _check_positive("duration", duration, "s")
+
+    def height(self, t: np.ndarray) -> np.ndarray:
+        t = np.asarray(t, dtype=np.float64)
+        x = self.speed * (t - self.start)
+        inside = (x >= 0) & (x <= self.length)
+        shape = 0.5 * (1.0 - np.cos(2.0 * np.pi * x / self.length))
+        return np.where(inside, self.sign * self.event_height * shape, 0.0)
+
+    def __repr__(self) -> str:
+        return (
+            f"{type(self).__name__}(height={self.event_height}, length={self.length}, speed={self.speed}, "
+            f"start={self.start}, duration={self.duration})"
+        )
+
+
+class PotholeRoad(BumpRoad):
+    """A single cosine pothole: :class:`BumpRoad` upside down, ``height`` is its depth (m, > 0)."""
+
+    name = "pothole"
+    sign = -1.0
+
+
+class SineRoad(Road):
+    """A pure sine in time, ``z_r = amplitude sin(2 pi frequency t)``.
+
+    It starts at zero height with the slope ``2 pi f amplitude``; the speed does
+    not enter (the frequency is the one the wheel sees).
+
+    Args:
+        amplitude: m (> 0).
+        frequency: Hz (> 0).
+        duration: Length of the road, s.
+    """
+
+    name = "sine"
+
+    def __init__(self, amplitude: float = 0.01, frequency: float = 1.0, duration: float = 15.0) -> None:
+        self.amplitude = _check_positive("amplitude", amplitude, "m")
+        self.frequency = _check_positive("frequency", frequency, "Hz")
+        self.duration = _check_positive("duration", duration, "s")
+
+    def height(self, t: np.ndarray) -> np.ndarray:
+        t = np.asarray(t, dtype=np.float64)
+        return self.amplitude * np.sin(2.0 * np.pi * self.frequency * t)
+
+    def __repr__(self) -> str:
+        return f"SineRoad(amplitude={self.amplitude}, frequency={self.frequency}, duration={self.duration})"
+
+
+class TabulatedRoad(Road):
+    """A road given as samples ``(t_i, z_i)``: a measured or user-made profile.
+
+    Between samples the height is interpolated linearly (continuous height,
+    piecewise-constant road velocity); after the last sample it is held. The
+    road's duration is its last time.
+
+    Args:
+        t: Sample times, s: finite, strictly increasing, starting at 0.
+        z: Heights, m, as many as ``t``.
+        name: Label in tables and figures.
+    """
+
+    def __init__(self, t: Any, z: Any, name: str = "user") -> None:
+        t = np.asarray(t, dtype=np.float64)
+        z = np.asarray(z, dtype=np.float64)
+        if t.ndim != 1 or z.ndim != 1 or t.size != z.size or t.size < 2:
+            raise ValueError(
+                f"a user road needs two 1-D arrays of equal length >= 2 (time s, height m), "
+                f"got shapes {t.shape} and {z.shape}"
+            )
+        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(z))):
+            raise ValueError("a user road's times and heights must be finite (no NaN or inf)")
+        if t[0] != 0.0:
+            raise ValueError(f"a user road's times must start at 0 s, got {t[0]} s (shift them)")
+        if np.any(np.diff(t) <= 0):
+            i = int(np.argmax(np.diff(t) <= 0))
+            raise ValueError(
+                f"a user road's times must be strictly increasing, got t[{i}]={t[i]}, t[{i + 1}]={t[i + 1]}"
+            )
+        self.t = t
+        self.z = z
+        self.name = str(name)
+        self.duration = float(t[-1])
+
+    @classmethod
+    def from_array(cls, data: Any, dt: float | None = None, name: str = "user") -> TabulatedRoad:
+        """From an ``(n, 2)`` array of (time s, height m), or a 1-D array of heights every ``dt`` s."""
+        arr = np.asarray(data, dtype=np.float64)
+        if arr.ndim == 1:
+            if dt is None:
+                raise ValueError(
+                    "a 1-D road array holds heights only: give road_options={'dt': sample period in s}, "
+                    "or pass an (n, 2) array of (time s, height m)"
+                )
+            dt = _check_positive("dt", dt, "s")
+            return cls(dt * np.arange(arr.size), arr, name=name)
+        if dt is not None:
+            raise ValueError("dt is only for a 1-D array of heights; an (n, 2) array carries its own times")
+        if arr.ndim != 2 or arr.shape[1] != 2:
+            raise ValueError(f"a road array must be (n, 2) (time s, height m) or 1-D (heights), got shape {arr.shape}")
+        return cls(arr[:, 0], arr[:, 1], name=name)
+
+    @classmethod
+    def from_csv(cls, path: str | os.PathLike, name: str | None = None) -> TabulatedRoad:
+        """From a CSV file of two columns, time (s) and height (m), with or without a header line."""
+        path = Path(path)
+        if not path.is_file():
+            raise ValueError(f"road file {str(path)!r} does not exist (a CSV of time s, height m)")
+        with path.open() as f:
+            first = f.readline()
+        try:
+            [float(v) for v in first.split(",")]
+            skip = 0
+        except ValueError:
+            skip = 1  # a header line
+        try:
+            arr = np.loadtxt(path, delimiter=",", skiprows=skip, ndmin=2)
+        except ValueError as exc:
+            raise ValueError(
+                f"road file {str(path)!r} must hold two numeric columns, time (s), height (m): {exc}"
+            ) from exc
+        if arr.shape[1] != 2:
+            raise ValueError(f"road file {str(path)!r} must hold two columns (time s, height m), got {arr.shape[1]}")
+        return cls(arr[:, 0], arr[:, 1], name=path.stem if name is None else name)
+
+    def height(self, t: np.ndarray) -> np.ndarray:
+        return np.interp(np.asarray(t, dtype=np.float64), self.t, self.z)
+
+    def __repr__(self) -> str:
+        return f"TabulatedRoad(name={self.name!r}, samples={self.t.size}, duration={self.duration})"
+
+
+# --------------------------------------------------------------------------- #
+# Road specification -> Road
+# --------------------------------------------------------------------------- #
+
+ROAD_NAMES: tuple[str, ...] = ("paper", *(f"iso8608-{c}" for c in ISO8608_CLASSES), "bump", "pothole", "sine")
+ROAD_OPTIONS: dict[str, tuple[str, ...]] = {
+    "paper": (),
+    "iso8608": ("method", "n_min", "n_max", "dx", "fade_in", "seed"),
+    "bump": ("height", "length", "start", "duration"),
+    "pothole": ("height", "length", "start", "duration"),
+    "sine": ("amplitude", "frequency"),
+    "array": ("dt", "name"),
+    "csv": ("name",),
+}
+ACCEPTED_ROADS = (
+    f"a susp_gym.road.Road, one of {list(ROAD_NAMES)}, an (n, 2) array of (time s, height m), "
+    "a 1-D array of heights with road_options={'dt': ...}, or the path of a CSV file of time, height"
+)
+
+
+def _check_options(kind: str, options: dict[str, Any]) -> None:
+    unknown = sorted(set(options) - set(ROAD_OPTIONS[kind]))
+    if unknown:
+        raise ValueError(
+            f"road_options {unknown} are not options of a {kind} road; allowed: {list(ROAD_OPTIONS[kind])}"
+        )
+
+
+def build_road(
+    spec: Any,
+    speed: float = DEFAULT_SPEED,
+    episode_seconds: float | None = None,
+    options: dict[str, Any] | None = None,
+) -> Road:
+    """Turn a road specification (the env's ``road`` option) into a :class:`Road`.
+
+    Args:
+        spec: A :class:`Road` (used as is), a name from :data:`ROAD_NAMES`, an
+            array (see :meth:`TabulatedRoad.from_array`) or a CSV path (str or
+            ``Path`` ending in ``.csv``).
+        speed: Driving speed, m/s (ISO roads, bump and pothole).
+        episode_seconds: Length of a paper, ISO or sine road, s (15 s when
+            ``None``); the other roads have their own length.
+        options: Road-specific keyword arguments (:data:`ROAD_OPTIONS`).
+
+    Raises:
+        ValueError: On an unknown road or option, or an invalid value; the
+            message lists what is accepted.
+    """
+    options = {} if options is None else options
+    if not isinstance(options, dict):
+        raise ValueError(f"road_options must be a dict or None, got {type(options).__name__}")
+    seconds = 15.0 if episode_seconds is None else episode_seconds
+    if isinstance(spec, Road):
+        if options:
+            raise ValueError("road_options are for a named, array or CSV road; a Road object takes its own arguments")
+        return spec
+    if isinstance(spec, (np.ndarray, list, tuple)):
+        _check_options("array", options)
+        return TabulatedRoad.from_array(spec, **options)
+    if isinstance(spec, os.PathLike) or (isinstance(spec, str) and spec.lower().endswith(".csv")):
+        _check_options("csv", options)
+        return TabulatedRoad.from_csv(spec, **options)
+    if not isinstance(spec, str):
+        raise ValueError(f"road must be {ACCEPTED_ROADS}; got {type(spec).__name__}")
+    if spec == "paper":
+        _check_options("paper", options)
+        return PaperRoad(duration=seconds)
+    if spec.startswith("iso8608-") and spec[len("iso8608-") :] in ISO8608_CLASSES:
+        _check_options("iso8608", options)
+        return ISO8608Road(spec[len("iso8608-") :], speed=speed, duration=seconds, **options)
+    if spec in ("bump", "pothole"):
+        _check_options(spec, options)
+        cls = BumpRoad if spec == "bump" else PotholeRoad
+        return cls(speed=speed, **options)
+    if spec == "sine":
+        _check_options("sine", options)
+        return SineRoad(duration=seconds, **options)
+    raise ValueError(f"road must be {ACCEPTED_ROADS}; got {spec!r}")

@@ -18,7 +18,8 @@ from susp_gym import core
 from susp_gym.params import DAMPER_FORMS, N_PARAMS, QuarterCarParams
 from susp_gym.randomization import parse_ranges, sample_params
 from susp_gym.reward import WEIGHT_ORDER, weights_array
-from susp_gym.road import PaperRoad, Road
+from susp_gym.road import DEFAULT_SPEED, Road, build_road
+from susp_gym.road import ROAD_NAMES as ROAD_NAMES  # re-exported: the names `road` accepts
 from susp_gym.sensors import DEFAULT_SENSOR_STD
 
 DEFAULT_DT = 0.01  # s: 100 Hz control, DOMAIN.md section 5 ("100 Hz or faster")
@@ -32,17 +33,21 @@ DEFAULT_KF_Q_FLOOR = (1e-8, 1e-5, 1e-8, 1e-3)
 DEFAULT_KF_P0 = (1e-6, 1e-4, 1e-6, 1e-4)
 OBS_BOUND_POS = 1.0  # m: far beyond the 0.15 m travel; past it the run has diverged
 OBS_BOUND_VEL = 10.0  # m/s
+# m/s (216 km/h): at 2.83 cycles/m, ISO 8608's shortest wave, that is 170 Hz, which 1 ms RK4 still resolves
+MAX_SPEED = 60.0
 
-ROAD_NAMES: tuple[str, ...] = ("paper",)
 
+def make_road(
+    road: Any, episode_seconds: float | None, speed: float = DEFAULT_SPEED, road_options: dict[str, Any] | None = None
+) -> Road:
+    """Resolve the ``road`` option to a :class:`Road` (see :func:`susp_gym.road.build_road`).
 
-def make_road(road: Road | str, episode_seconds: float | None) -> Road:
-    """Resolve the ``road`` option to a :class:`Road`."""
-    if isinstance(road, Road):
-        return road
-    if road == "paper":
-        return PaperRoad(duration=episode_seconds if episode_seconds is not None else 15.0)
-    raise ValueError(f"road must be a susp_gym.road.Road or one of {list(ROAD_NAMES)}, got {road!r}")
+    ``road`` is a :class:`Road`, a name from ``ROAD_NAMES`` (``"paper"``,
+    ``"iso8608-A"`` .. ``"iso8608-H"``, ``"bump"``, ``"pothole"``, ``"sine"``), an
+    array of (time, height) or the path of a CSV file; a bad one raises
+    ``ValueError`` listing what is accepted.
+    """
+    return build_road(road, speed=speed, episode_seconds=episode_seconds, options=road_options)
 
 
 def _positive(name: str, value: Any, unit: str) -> float:
@@ -79,7 +84,9 @@ class EnvConfig:
     params: QuarterCarParams = field(default_factory=QuarterCarParams)
     nominal_params: QuarterCarParams | None = None
     randomize: Any = False
-    road: Road | str = "paper"
+    road: Any = "paper"
+    speed: float = DEFAULT_SPEED
+    road_options: dict[str, Any] | None = None
     sensor_std: Any = DEFAULT_SENSOR_STD
     process_std: Any = DEFAULT_PROCESS_STD
     kf_q: Any = None
@@ -117,7 +124,10 @@ class EnvConfig:
         self.param_ranges = parse_ranges(self.randomize, self.params)
         if self.episode_seconds is not None:
             self.episode_seconds = _positive("episode_seconds", self.episode_seconds, "s")
-        self.road = make_road(self.road, self.episode_seconds)
+        self.speed = _positive("speed", self.speed, "m/s")
+        if self.speed > MAX_SPEED:
+            raise ValueError(f"speed must be <= {MAX_SPEED} m/s, got {self.speed}")
+        self.road = make_road(self.road, self.episode_seconds, self.speed, self.road_options)
         self.sensor_std = _vector("sensor_std", self.sensor_std, 2, "m and m/s", allow_zero=False)
         self.process_std = _vector("process_std", self.process_std, 2, "m/s^2")
         if self.kf_r is None:
