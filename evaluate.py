@@ -1,10 +1,12 @@
-"""Score policies, classical or learned, on one set of metrics.
+"""Score policies, classical or learned, on one set of metrics, beside the paper's numbers.
 
-    python evaluate.py --policy passive
-    python evaluate.py --policy all --episodes 5 --out results
+    python evaluate.py --policy all --episodes 10 --seed 0 --out results
+    python evaluate.py --policy pismc,lqr --env-kwargs '{"noise": false}'
 
-Every policy goes through :func:`susp_gym.evaluation.evaluate`: the same env,
-the same noise seeds, the same metrics.
+Every policy goes through :func:`susp_gym.evaluation.evaluate`: the same env, the
+same noise seeds (``seed, seed + 1, ...``), the same metrics. ``--out DIR`` writes
+``metrics.json`` and ``metrics.csv`` (mean and standard deviation over episodes per
+policy) and the paper's Figures 2-6 as PNG (first episode of each policy).
 """
 
 from __future__ import annotations
@@ -21,97 +23,99 @@ import gymnasium as gym
 import susp_gym  # noqa: F401  (registers the env)
 from baselines import CONTROLLERS
 from susp_gym.evaluation import EvaluationResult, Policy, evaluate
-from susp_gym.metrics import TABLE3_KEYS
-from susp_gym.paper import PAPER_ROW_FOR_POLICY, TABLE2, TABLE3
+from susp_gym.report import format_table2, format_table3, write_metrics
 
 
 def policy_names() -> list[str]:
-    """Every name ``--policy`` accepts besides ``all`` and a model path."""
+    """Every name ``--policy`` accepts besides ``all``."""
     return list(CONTROLLERS)
 
 
 def resolve_policy(name: str) -> Callable[[gym.Env], Policy]:
-    """A factory ``env -> policy`` for a shipped policy name."""
+    """The single place where a ``--policy`` name becomes a factory ``env -> policy``.
+
+    A classical controller is built from the env's public description (nominal
+    model, control period, force limit). Extend here for other kinds of policies.
+    """
     if name in CONTROLLERS:
         cls = CONTROLLERS[name]
         return lambda env: cls.from_env(env)
     raise ValueError(f"unknown policy {name!r}; choose from {[*policy_names(), 'all']}")
 
 
-def format_table3(results: list[EvaluationResult]) -> str:
-    """Our Table 3 rows, each followed by the paper's row where it has one."""
-    head = f"{'policy':<22}" + "".join(f"{k:>12}" for k in TABLE3_KEYS)
-    lines = [head, "-" * len(head)]
-    for res in results:
-        s = res.summary
-        spread = res.summary.get("episodes", 1) > 1
-        cells = "".join(
-            f"{s[k]:>12.4f}" if not spread else f"{s[k]:>8.4f}±{s[k + '_std']:<.0e}"[:12].rjust(12) for k in TABLE3_KEYS
-        )
-        lines.append(f"{res.name:<22}{cells}")
-        paper = PAPER_ROW_FOR_POLICY.get(res.name)
-        if paper is not None:
-            lines.append(f"{'  paper ' + paper:<22}" + "".join(f"{TABLE3[paper][k]:>12.4f}" for k in TABLE3_KEYS))
-    if any(r.summary.get("failure_rate", 0) > 0 for r in results):
-        lines.append("")
-        for r in results:
-            if r.summary.get("failure_rate", 0) > 0:
-                lines.append(
-                    f"{r.name}: {r.summary['failure_rate']:.0%} of episodes ended early (travel or divergence)"
-                )
-    return "\n".join(lines)
-
-
-def format_table2(result: EvaluationResult) -> str:
-    """Estimation errors of one policy's runs next to Table 2."""
-    names = ("z_s", "z_s_dot", "z_u", "z_u_dot")
-    lines = [f"{'estimation error':<22}" + "".join(f"{n:>12}" for n in names)]
-    for kind in ("peak", "rms"):
-        lines.append(
-            f"{kind + ' (' + result.name + ')':<22}"
-            + "".join(f"{result.summary[f'{kind}_err_{n}']:>12.3e}" for n in names)
-        )
-        lines.append(f"{kind + ' (paper)':<22}" + "".join(f"{TABLE2[kind][n]:>12.3e}" for n in names))
-    return "\n".join(lines)
+def parse_policies(text: str) -> list[str]:
+    """``all`` or a comma-separated list of names, in the given order, without repeats."""
+    names = policy_names() if text == "all" else [n.strip() for n in text.split(",") if n.strip()]
+    if not names:
+        raise ValueError(f"--policy needs a name or 'all', got {text!r}")
+    return list(dict.fromkeys(names))
 
 
 def parse_env_kwargs(text: str | None) -> dict[str, Any]:
+    """The ``--env-kwargs`` JSON object (``{}`` when absent)."""
     if not text:
         return {}
     try:
         value = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise SystemExit(f"--env-kwargs must be a JSON object, e.g. '{{\"noise\": false}}': {exc}") from exc
+        raise ValueError(f"--env-kwargs must be a JSON object, e.g. '{{\"noise\": false}}': {exc}") from exc
     if not isinstance(value, dict):
-        raise SystemExit("--env-kwargs must be a JSON object")
+        raise ValueError(f"--env-kwargs must be a JSON object, got {type(value).__name__}")
     return value
+
+
+def run(
+    names: list[str], env_kwargs: dict[str, Any], episodes: int, seed: int, progress: bool = True
+) -> list[EvaluationResult]:
+    """Evaluate each named policy over ``episodes`` seeds, with a progress bar over all episodes."""
+    from tqdm import tqdm
+
+    factories = [(n, resolve_policy(n)) for n in names]
+    results = []
+    with tqdm(total=len(factories) * episodes, unit="episode", disable=not progress or None) as bar:
+        for name, factory in factories:
+            bar.set_description(name)
+            results.append(
+                evaluate(name, factory, env_kwargs=env_kwargs, episodes=episodes, seed=seed, progress=bar.update)
+            )
+    return results
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--policy", default="all", help=f"one of {[*policy_names(), 'all']}")
-    parser.add_argument("--episodes", type=int, default=1, help="noise realisations per policy")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the first episode")
+    parser.add_argument(
+        "--policy", default="all", help=f"'all' or comma-separated names from {policy_names()} (default: all)"
+    )
+    parser.add_argument("--episodes", type=int, default=1, help="noise realisations per policy (default: 1)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the first episode (default: 0)")
     parser.add_argument("--env-kwargs", default=None, help="JSON object passed to gym.make")
-    parser.add_argument("--out", type=Path, default=None, help="directory for metrics.json")
+    parser.add_argument("--out", type=Path, default=None, help="directory for metrics.json, metrics.csv, figures")
+    parser.add_argument("--no-figures", action="store_true", help="with --out, skip the PNG figures")
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     args = parser.parse_args(argv)
     if args.episodes < 1:
         parser.error(f"--episodes must be >= 1, got {args.episodes}")
-    env_kwargs = parse_env_kwargs(args.env_kwargs)
-    names = policy_names() if args.policy == "all" else [args.policy]
     try:
-        factories = [(n, resolve_policy(n)) for n in names]
+        env_kwargs = parse_env_kwargs(args.env_kwargs)
+        names = parse_policies(args.policy)
+        for n in names:
+            resolve_policy(n)
     except ValueError as exc:
         parser.error(str(exc))
-    results = [evaluate(n, f, env_kwargs=env_kwargs, episodes=args.episodes, seed=args.seed) for n, f in factories]
+    results = run(names, env_kwargs, args.episodes, args.seed, progress=not args.no_progress)
     print(format_table3(results))
     print()
-    print(format_table2(results[0]))
+    estimator = next((r for r in results if r.name == "pismc"), results[0])
+    print(format_table2(estimator))
     if args.out is not None:
-        args.out.mkdir(parents=True, exist_ok=True)
-        rows = [{"policy": r.name, **r.summary} for r in results]
-        (args.out / "metrics.json").write_text(json.dumps(rows, indent=2))
-        print(f"\nwrote {args.out / 'metrics.json'}")
+        written = write_metrics(results, args.out)
+        if not args.no_figures:
+            from susp_gym.figures import save_figures
+
+            written += save_figures(results, args.out)
+        print()
+        for path in written:
+            print(f"wrote {path}")
     return 0
 
 

@@ -1,8 +1,17 @@
-"""Classical active-suspension controllers as stable-baselines3-style policies."""
+"""Classical active-suspension controllers as stable-baselines3-style policies.
+
+``CONTROLLERS`` maps each shipped name to its class; every class builds from an
+env with ``Controller.from_env(env)`` (nominal model, control period, force limit).
+"""
 
 from baselines.base import Controller
+from baselines.lqr import LQR, SDRELQR
 from baselines.passive import Passive
+from baselines.pismc import PISMC, PaperPISMC
+from baselines.skyhook import Skyhook
 
-CONTROLLERS: dict[str, type[Controller]] = {"passive": Passive}
+CONTROLLERS: dict[str, type[Controller]] = {
+    cls.name: cls for cls in (Passive, Skyhook, LQR, SDRELQR, PaperPISMC, PISMC)
+}
 
-__all__ = ["CONTROLLERS", "Controller", "Passive"]
+__all__ = ["CONTROLLERS", "LQR", "PISMC", "SDRELQR", "Controller", "PaperPISMC", "Passive", "Skyhook"]

@@ -1,0 +1,126 @@
+"""Tables and files of an evaluation: Table 3 and Table 2 beside the paper, metrics.json, CSV.
+
+Everything here formats :class:`susp_gym.evaluation.EvaluationResult` objects; the
+numbers themselves come from the one evaluation path, :func:`susp_gym.evaluation.evaluate`.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from susp_gym.evaluation import EvaluationResult
+from susp_gym.metrics import TABLE3_KEYS
+from susp_gym.paper import PAPER_ROW_FOR_POLICY, TABLE2, TABLE3
+
+TABLE3_HEADERS: dict[str, str] = {
+    "peak_acc": "peak z_s''",
+    "rms_acc": "RMS z_s''",
+    "peak_rsd": "peak RSD",
+    "peak_rtf": "peak RTF",
+    "rms_rtf": "RMS RTF",
+    "peak_force": "peak |u| N",
+}
+STATE_KEYS: tuple[str, ...] = ("z_s", "z_s_dot", "z_u", "z_u_dot")
+
+
+def _cell(mean: float, std: float | None, width: int, digits: int = 4) -> str:
+    if std is None or not math.isfinite(std):
+        return f"{mean:.{digits}f}".rjust(width)
+    return f"{mean:.{digits}f}±{std:.{digits}f}".rjust(width)
+
+
+def _cell_auto(mean: float, std: float | None, width: int) -> str:
+    # Forces are in N (hundreds), ratios are below 1: pick the digits by size.
+    digits = 0 if abs(mean) >= 100 else 4
+    return _cell(mean, std, width, digits)
+
+
+def table_rows(results: Sequence[EvaluationResult]) -> list[dict[str, Any]]:
+    """One row per policy: ``{"policy": name, "paper_row": ..., key: mean, key_std: std, ...}``."""
+    rows = []
+    for res in results:
+        rows.append({"policy": res.name, "paper_row": PAPER_ROW_FOR_POLICY.get(res.name), **res.summary})
+    return rows
+
+
+def format_table3(results: Sequence[EvaluationResult], keys: Sequence[str] = (*TABLE3_KEYS, "peak_force")) -> str:
+    """Our Table 3, mean ± std over episodes, each policy followed by the paper's row where it has one.
+
+    A last column gives the change in RMS body acceleration against ``passive`` when it was evaluated.
+    """
+    spread = any(r.summary.get("episodes", 1) > 1 for r in results)
+    width = 17 if spread else 11
+    passive = next((r.summary["rms_acc"] for r in results if r.name == "passive"), None)
+    head = f"{'policy':<20}" + "".join(TABLE3_HEADERS.get(k, k).rjust(width) for k in keys)
+    if passive is not None:
+        head += "  RMS z_s'' vs passive"
+    lines = [head, "-" * len(head)]
+    for res in results:
+        s = res.summary
+        row = f"{res.name:<20}" + "".join(_cell_auto(s[k], s.get(f"{k}_std") if spread else None, width) for k in keys)
+        if passive is not None:
+            row += f"  {100.0 * (s['rms_acc'] / passive - 1.0):+.1f} %"
+        lines.append(row)
+        paper = PAPER_ROW_FOR_POLICY.get(res.name)
+        if paper is not None:
+            cells = "".join((f"{TABLE3[paper][k]:.4f}" if k in TABLE3[paper] else "-").rjust(width) for k in keys)
+            line = f"{'  paper ' + paper:<20}" + cells
+            if passive is not None:
+                line += f"  {100.0 * (TABLE3[paper]['rms_acc'] / TABLE3['passive']['rms_acc'] - 1.0):+.1f} %"
+            lines.append(line)
+    failed = [r for r in results if r.summary.get("failure_rate", 0.0) > 0.0]
+    if failed:
+        lines.append("")
+        for r in failed:
+            t_end = r.trajectory.time[-1] if len(r.trajectory.time) else 0.0
+            how = "diverged" if r.trajectory.extra.get("diverged") else "used up the suspension travel"
+            lines.append(
+                f"{r.name}: {r.summary['failure_rate']:.0%} of episodes ended early "
+                f"(first episode {how} at t = {t_end:.2f} s); its numbers cover only that part"
+            )
+    return "\n".join(lines)
+
+
+def format_table2(result: EvaluationResult) -> str:
+    """Estimation errors (peak and RMS of x - x_hat) of one policy's runs next to Table 2."""
+    spread = result.summary.get("episodes", 1) > 1
+    width = 22 if spread else 12
+    lines = [f"{'estimation error':<24}" + "".join(n.rjust(width) for n in STATE_KEYS)]
+    for kind in ("peak", "rms"):
+        s = result.summary
+        cells = []
+        for n in STATE_KEYS:
+            key = f"{kind}_err_{n}"
+            text = f"{s[key]:.3e}" + (f"±{s[f'{key}_std']:.1e}" if spread else "")
+            cells.append(text.rjust(width))
+        lines.append(f"{kind + ' (' + result.name + ')':<24}" + "".join(cells))
+        lines.append(f"{kind + ' (paper)':<24}" + "".join(f"{TABLE2[kind][n]:.3e}".rjust(width) for n in STATE_KEYS))
+    return "\n".join(lines)
+
+
+def write_metrics(results: Sequence[EvaluationResult], out_dir: Path) -> list[Path]:
+    """Write ``metrics.json`` (list of :func:`table_rows`) and ``metrics.csv`` (the same rows).
+
+    Returns:
+        The paths written.
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rows = table_rows(results)
+    json_path = out_dir / "metrics.json"
+    json_path.write_text(json.dumps(rows, indent=2, allow_nan=True) + "\n")
+    columns: list[str] = []
+    for row in rows:
+        columns.extend(k for k in row if k not in columns)
+    csv_path = out_dir / "metrics.csv"
+    with csv_path.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=columns)
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: ("" if row.get(k) is None else row.get(k)) for k in columns})
+    return [json_path, csv_path]
