@@ -45,7 +45,7 @@ def rollout(env: gym.Env, policy: Policy, seed: int | None = None, deterministic
     estimate = np.empty((n_max, 4))
     scalars = np.empty((n_max, 6))  # road, body_acc, force, rsd, rtf, reward
     measurement = np.empty((n_max, 2))
-    obs, _ = env.reset(seed=seed)
+    obs, reset_info = env.reset(seed=seed)
     policy_state = None
     episode_start = np.ones((1,), dtype=bool)
     n = 0
@@ -79,7 +79,7 @@ def rollout(env: gym.Env, policy: Policy, seed: int | None = None, deterministic
         rtf=scalars[:n, 4],
         reward=scalars[:n, 5],
         failed=failed,
-        extra={"measurement": measurement[:n], "diverged": diverged},
+        extra={"measurement": measurement[:n], "diverged": diverged, "params": reset_info.get("params")},
     )
 
 

@@ -102,3 +102,87 @@ def test_exact_params_reach_the_plant_not_the_filter() -> None:
     _, info = env.reset(seed=0)
     assert info["params"] == truth
     assert env.unwrapped.nominal_params == QuarterCarParams()
+
+
+# --------------------------------------------------------------------------- #
+# Robustness suite
+# --------------------------------------------------------------------------- #
+class _Gain:
+    """A minimal SB3-style policy: action = clip(gain . obs + bias)."""
+
+    def __init__(self, gain, bias: float = 0.0) -> None:
+        self.gain = np.asarray(gain, dtype=np.float64)
+        self.bias = bias
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        a = np.clip(np.asarray(observation, dtype=np.float64) @ self.gain + self.bias, -1, 1)
+        return np.array([a], dtype=np.float32), state
+
+
+def _suite_policies():
+    return {
+        "passive": lambda env: _Gain(np.zeros(4)),
+        "passive_twin": lambda env: _Gain(np.zeros(4)),
+        "skyhook_like": lambda env: _Gain([0.0, -1.0, 0.0, 0.0]),  # -3 kN s/m on z_s' at 3 kN
+        "always_up": lambda env: _Gain(np.zeros(4), bias=1.0),  # 3 kN uses up the 0.15 m travel
+    }
+
+
+def test_cvar_is_the_mean_of_the_worst_tail() -> None:
+    from susp_gym.robustness import cvar
+
+    assert cvar(np.arange(1.0, 101.0), 0.05) == pytest.approx(98.0)  # mean of 96..100
+    assert cvar(np.array([3.0, 1.0, 2.0]), 0.05) == 3.0  # at least one value
+    assert np.isnan(cvar(np.array([])))
+
+
+def test_small_suite_writes_complete_output(tmp_path) -> None:
+    import json
+
+    from susp_gym.robustness import DEFAULT_ROADS, SUITE_METRICS, format_table, run_suite, write
+
+    kwargs = {"episode_seconds": 2.0}
+    res = run_suite(_suite_policies(), episodes=4, seed=11, roads=("paper",), env_kwargs=kwargs)
+    json_path, png = write(res, tmp_path)
+    data = json.loads(json_path.read_text())
+    assert set(data) == {"config", "summary", "episodes"}
+    assert data["config"]["episodes"] == 4 and len(data["episodes"]) == 4
+    assert [ep["seed"] for ep in data["episodes"]] == [11, 12, 13, 14]
+    assert set(data["summary"]) == set(_suite_policies())
+    for name, row in data["summary"].items():
+        assert set(row) == {"failure_rate", "failures", "completed", "relative", "absolute"}
+        assert set(row["relative"]) == set(SUITE_METRICS)
+        for m in SUITE_METRICS:
+            assert set(row["relative"][m]) == {"mean", "std", "cvar", "median"}, name
+    # Pairing: a second passive car on the same draw, road and noise is exactly passive.
+    for m in SUITE_METRICS:
+        twin = data["summary"]["passive_twin"]["relative"][m]
+        assert twin["mean"] == 1.0 and twin["std"] == 0.0 and twin["cvar"] == 1.0
+    # Body-velocity feedback lowers the body acceleration on every draw.
+    assert data["summary"]["skyhook_like"]["relative"]["rms_acc"]["cvar"] < 1.0
+    assert data["summary"]["skyhook_like"]["failure_rate"] == 0.0
+    # A policy that fails every episode: failure rate 1, no ratios (null in JSON, not NaN).
+    up = data["summary"]["always_up"]
+    assert up["failure_rate"] == 1.0 and up["completed"] == 0
+    assert up["relative"]["rms_acc"]["mean"] is None
+    # The draws differ between episodes and lie in the default ranges.
+    devs = [ep["params"]["m_s"] for ep in data["episodes"]]
+    assert len(set(devs)) == 4 and all(abs(d) <= 0.2 for d in devs)
+    assert png.stat().st_size > 10_000
+    table = format_table(res)
+    assert "skyhook_like" in table and "CVaR5%" in table
+    # Seeded: the same call gives the same numbers.
+    again = run_suite(_suite_policies(), episodes=4, seed=11, roads=("paper",), env_kwargs=kwargs)
+    assert again.to_json()["episodes"] == data["episodes"]
+    assert DEFAULT_ROADS[0] == "paper"
+
+
+def test_suite_rejects_bad_input() -> None:
+    from susp_gym.robustness import run_suite
+
+    with pytest.raises(ValueError, match="must include 'passive'"):
+        run_suite({"x": lambda env: _Gain(np.zeros(4))}, episodes=1)
+    with pytest.raises(ValueError, match="episodes must be >= 1"):
+        run_suite(_suite_policies(), episodes=0)
+    with pytest.raises(ValueError, match="must not set 'road'"):
+        run_suite(_suite_policies(), episodes=1, env_kwargs={"road": "paper"})

@@ -1,0 +1,312 @@
+"""The robustness suite: every policy over many parameter draws and roads, relative to passive.
+
+The paper claims its sliding-mode controller is robust to parameter
+perturbation and disturbance but never tests it; this makes the claim
+measurable for any policy. Episode ``i`` uses seed ``seed + i`` and road
+``roads[i % len(roads)]``; with ``randomize`` on, the seed fixes the plant's
+parameter draw, the road realisation and the sensor noise. Every policy,
+passive included, drives the same ``N`` seeded episodes, so each episode gives
+a paired ratio
+
+    ratio = metric(policy) / metric(passive)     (lower is better, 1 = passive)
+
+per metric. For each policy and metric the suite reports the mean and standard
+deviation of the ratio, its worst 5 % (CVaR: the mean of the largest
+``ceil(0.05 N)`` ratios) and the median; per policy, the failure rate (episodes
+ended by divergence or the travel limit). Ratios are taken over the episodes
+that both the policy and passive completed, since a shortened episode's
+metrics are not comparable: read them next to the failure rate.
+
+Episodes are run through :func:`susp_gym.evaluation.rollout`, the one
+evaluation path, and scored by :func:`susp_gym.metrics.episode_metrics`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from susp_gym.evaluation import Policy, rollout
+from susp_gym.metrics import episode_metrics
+from susp_gym.randomization import relative_deviation
+
+SUITE_METRICS: tuple[str, ...] = ("rms_acc", "peak_acc", "peak_rsd", "peak_rtf", "rms_rtf")
+HEADLINE_METRICS: tuple[str, ...] = ("rms_acc", "peak_rsd", "peak_rtf")
+DEFAULT_ROADS: tuple[str, ...] = ("paper", "iso8608-C")
+CVAR_ALPHA = 0.05  # worst 5 % (robustness issue)
+REFERENCE = "passive"
+
+PolicyFactory = Callable[[gym.Env], Policy]
+
+
+@dataclass
+class RobustnessResult:
+    """Per-episode records and their statistics.
+
+    Attributes:
+        config: What was run (episodes, seed, roads, randomisation ranges, env kwargs).
+        episodes: One dict per episode: ``seed``, ``road``, ``params`` (relative
+            deviation from nominal), and per policy its metrics and ``failed``.
+        summary: ``{policy: {"failure_rate", "failures", "completed",
+            "relative": {metric: {"mean", "std", "cvar", "median"}},
+            "absolute": {metric: {"mean", "std"}}}}``.
+    """
+
+    config: dict[str, Any]
+    episodes: list[dict[str, Any]] = field(default_factory=list)
+    summary: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        """A JSON-safe dict (non-finite numbers become ``None``)."""
+        return _json_safe({"config": self.config, "summary": self.summary, "episodes": self.episodes})
+
+
+def cvar(values: np.ndarray, alpha: float = CVAR_ALPHA) -> float:
+    """Mean of the worst (largest) ``ceil(alpha n)`` values; NaN for an empty array."""
+    values = np.asarray(values, dtype=np.float64)
+    if values.size == 0:
+        return float("nan")
+    k = max(1, math.ceil(alpha * values.size - 1e-9))
+    return float(np.mean(np.sort(values)[-k:]))
+
+
+def _stats(values: np.ndarray) -> dict[str, float]:
+    if values.size == 0:
+        nan = float("nan")
+        return {"mean": nan, "std": nan, "cvar": nan, "median": nan}
+    return {
+        "mean": float(np.mean(values)),
+        "std": float(np.std(values, ddof=1)) if values.size > 1 else 0.0,
+        "cvar": cvar(values),
+        "median": float(np.median(values)),
+    }
+
+
+def summarize(
+    episodes: Sequence[Mapping[str, Any]], policies: Sequence[str], metrics: Sequence[str] = SUITE_METRICS
+) -> dict[str, dict[str, Any]]:
+    """Statistics of the paired ratios to passive (see the module docstring)."""
+    ref_ok = np.array([not ep[REFERENCE]["failed"] for ep in episodes], dtype=bool)
+    out: dict[str, dict[str, Any]] = {}
+    for name in policies:
+        failed = np.array([bool(ep[name]["failed"]) for ep in episodes])
+        both = ref_ok & ~failed
+        row: dict[str, Any] = {
+            "failure_rate": float(failed.mean()),
+            "failures": int(failed.sum()),
+            "completed": int(both.sum()),
+            "relative": {},
+            "absolute": {},
+        }
+        for m in metrics:
+            val = np.array([float(ep[name][m]) for ep in episodes])
+            ref = np.array([float(ep[REFERENCE][m]) for ep in episodes])
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ratio = val[both] / ref[both]
+            row["relative"][m] = _stats(ratio[np.isfinite(ratio)])
+            done = val[~failed]
+            row["absolute"][m] = {
+                "mean": float(np.mean(done)) if done.size else float("nan"),
+                "std": float(np.std(done, ddof=1)) if done.size > 1 else 0.0,
+            }
+        out[name] = row
+    return out
+
+
+def run_suite(
+    policies: Mapping[str, PolicyFactory],
+    episodes: int = 100,
+    seed: int = 0,
+    roads: Sequence[Any] = DEFAULT_ROADS,
+    randomize: Any = True,
+    env_kwargs: Mapping[str, Any] | None = None,
+    env_id: str = "QuarterCarActive-v0",
+    progress: Callable[[int], None] | None = None,
+) -> RobustnessResult:
+    """Run every policy on the same ``episodes`` seeded draws and roads.
+
+    Args:
+        policies: Name to factory ``env -> policy`` (as in :func:`susp_gym.evaluation.evaluate`).
+            Must include ``"passive"``, the reference.
+        episodes: Number of episodes, >= 1 (one parameter draw, road realisation and noise each).
+        seed: Seed of episode 0; episode ``i`` uses ``seed + i``.
+        roads: Road names (or ``Road`` objects) cycled over the episodes.
+        randomize: The env's ``randomize`` option (``True``: the default ranges).
+        env_kwargs: Further ``gym.make`` options shared by all runs.
+        env_id: Registered env id.
+        progress: Called with 1 after each policy-episode.
+    """
+    if episodes < 1:
+        raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if not roads:
+        raise ValueError("roads must name at least one road")
+    kwargs = dict(env_kwargs or {})
+    for reserved in ("road", "randomize"):
+        if reserved in kwargs:
+            raise ValueError(f"env_kwargs must not set {reserved!r}: the suite sets it (use its own argument)")
+    if REFERENCE not in policies:
+        raise ValueError(f"policies must include {REFERENCE!r}, the reference; got {sorted(policies)}")
+    names = [REFERENCE, *(n for n in policies if n != REFERENCE)]
+    envs = [gym.make(env_id, road=road, randomize=randomize, **kwargs) for road in roads]
+    built = [{name: policies[name](env) for name in names} for env in envs]
+    records: list[dict[str, Any]] = []
+    for i in range(episodes):
+        j = i % len(roads)
+        env = envs[j]
+        rec: dict[str, Any] = {"seed": seed + i, "road": _road_label(roads[j])}
+        for name in names:
+            traj = rollout(env, built[j][name], seed=seed + i)
+            m = episode_metrics(traj)
+            rec[name] = {k: m[k] for k in SUITE_METRICS}
+            rec[name]["failed"] = bool(m["failed"])
+            rec[name]["diverged"] = bool(traj.extra.get("diverged", False))
+            if name == REFERENCE and traj.extra.get("params") is not None:
+                rec["params"] = relative_deviation(traj.extra["params"], env.unwrapped.nominal_params)
+            if progress is not None:
+                progress(1)
+        records.append(rec)
+    for env in envs:
+        env.close()
+    config = {
+        "suite": "robustness",
+        "episodes": episodes,
+        "seed": seed,
+        "roads": [_road_label(r) for r in roads],
+        "randomize": _ranges_label(envs[0].unwrapped.config.param_ranges),
+        "env_kwargs": {
+            k: repr(v) if not isinstance(v, (int, float, str, bool, list)) else v for k, v in kwargs.items()
+        },
+        "metrics": list(SUITE_METRICS),
+        "cvar_alpha": CVAR_ALPHA,
+        "reference": REFERENCE,
+        "policies": names,
+    }
+    return RobustnessResult(config=config, episodes=records, summary=summarize(records, names))
+
+
+def _road_label(road: Any) -> str:
+    return road if isinstance(road, str) else getattr(road, "name", type(road).__name__)
+
+
+def _ranges_label(ranges: Mapping[str, tuple[float, float]] | None) -> dict[str, list[float]] | None:
+    return None if ranges is None else {k: [float(lo), float(hi)] for k, (lo, hi) in ranges.items()}
+
+
+def _json_safe(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {str(k): _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_json_safe(v) for v in obj]
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if math.isfinite(obj) else None
+    return obj
+
+
+def format_table(result: RobustnessResult, metrics: Sequence[str] = HEADLINE_METRICS) -> str:
+    """The suite's table: per policy and metric, ratio to passive ``mean±std`` and CVaR 5 %, and the failure rate."""
+    cfg = result.config
+    head = f"{'policy':<16}" + "".join(f"{m + ' mean±std':>20}{'CVaR5%':>8}" for m in metrics) + f"{'fail':>7}"
+    lines = [
+        f"robustness: {cfg['episodes']} episodes, seed {cfg['seed']}, roads {cfg['roads']}, "
+        f"randomize {cfg['randomize']}",
+        "ratios to passive on the same parameter draw, road and noise (1 = passive, lower is better)",
+        head,
+        "-" * len(head),
+    ]
+    for name, row in result.summary.items():
+        cells = ""
+        for m in metrics:
+            s = row["relative"][m]
+            cells += f"{s['mean']:>12.3f}±{s['std']:<7.3f}{s['cvar']:>8.3f}"
+        lines.append(f"{name:<16}{cells}{row['failure_rate']:>7.1%}")
+    ref = result.summary.get(REFERENCE)
+    if ref is not None:
+        absolute = ", ".join(f"{m} {ref['absolute'][m]['mean']:.4g}±{ref['absolute'][m]['std']:.2g}" for m in metrics)
+        lines.append(f"passive, absolute: {absolute}")
+    return "\n".join(lines)
+
+
+def plot(result: RobustnessResult, path: str | Path, metrics: Sequence[str] = HEADLINE_METRICS) -> Path:
+    """Box plot per policy of the ratio to passive, one panel per metric; returns the written path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = [n for n in result.config["policies"] if n != REFERENCE]
+    fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics), 3.8), squeeze=False)
+    for ax, m in zip(axes[0], metrics, strict=True):
+        data = []
+        for name in names:
+            vals = []
+            for ep in result.episodes:
+                if ep[name]["failed"] or ep[REFERENCE]["failed"] or not ep[REFERENCE][m]:
+                    continue
+                vals.append(ep[name][m] / ep[REFERENCE][m])
+            data.append(vals if vals else [np.nan])
+        ax.boxplot(data, whis=(5, 95), showfliers=True, flierprops={"markersize": 2})
+        # A box hides how many episodes it lost: the failure rate goes under the name.
+        labels = [f"{n}\nfail {result.summary[n]['failure_rate']:.0%}" for n in names]
+        ax.set_xticks(range(1, len(names) + 1), labels, rotation=30, ha="right", fontsize=8)
+        ax.axhline(1.0, color="0.4", lw=0.8, ls="--")
+        ax.set_title(f"{m} / passive")
+        ax.grid(axis="y", alpha=0.3)
+    fig.suptitle(
+        f"Robustness: {result.config['episodes']} episodes, roads {', '.join(result.config['roads'])} "
+        "(whiskers 5-95 %)",
+        fontsize=10,
+    )
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def write(result: RobustnessResult, out_dir: str | Path) -> tuple[Path, Path]:
+    """Write ``robustness.json`` and ``robustness.png`` into ``out_dir``."""
+    import json
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    json_path = out / "robustness.json"
+    json_path.write_text(json.dumps(result.to_json(), indent=1, allow_nan=False))
+    png = plot(result, out / "robustness.png")
+    return json_path, png
+
+
+def run_cli(
+    policies: Mapping[str, PolicyFactory],
+    episodes: int,
+    seed: int,
+    roads: Sequence[str],
+    env_kwargs: Mapping[str, Any] | None,
+    out_dir: str | Path,
+) -> RobustnessResult:
+    """What ``python evaluate.py --suite robustness`` does: run, print the table, write json and plot."""
+    import time
+
+    from tqdm import tqdm
+
+    names = list(policies)
+    start = time.perf_counter()
+    with tqdm(total=episodes * len(names), desc="robustness", unit="episode", leave=False) as bar:
+        result = run_suite(
+            policies, episodes=episodes, seed=seed, roads=roads, env_kwargs=env_kwargs, progress=bar.update
+        )
+    result.config["wall_seconds"] = round(time.perf_counter() - start, 1)
+    print(format_table(result))
+    json_path, png = write(result, out_dir)
+    print(f"\n{episodes} episodes x {len(names)} policies in {result.config['wall_seconds']} s")
+    print(f"wrote {json_path} and {png}")
+    return result
