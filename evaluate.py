@@ -2,6 +2,7 @@
 
     python evaluate.py --policy all --episodes 10 --seed 0 --out results
     python evaluate.py --policy pismc,lqr --env-kwargs '{"noise": false}'
+    python evaluate.py --suite robustness --episodes 1000 --out results
 
 Every policy goes through :func:`susp_gym.evaluation.evaluate`: the same env, the
 same noise seeds (``seed, seed + 1, ...``), the same metrics. ``--out DIR`` writes
@@ -22,6 +23,7 @@ import gymnasium as gym
 
 import susp_gym  # noqa: F401  (registers the env)
 from baselines import CONTROLLERS
+from susp_gym import robustness
 from susp_gym.evaluation import EvaluationResult, Policy, evaluate
 from susp_gym.report import format_table2, format_table3, write_metrics
 
@@ -92,6 +94,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=None, help="directory for metrics.json, metrics.csv, figures")
     parser.add_argument("--no-figures", action="store_true", help="with --out, skip the PNG figures")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    parser.add_argument(
+        "--suite",
+        choices=["robustness"],
+        default=None,
+        help="robustness: the policies over --episodes parameter draws and roads, relative to passive "
+        "(writes robustness.json and robustness.png to --out, default '.')",
+    )
+    parser.add_argument(
+        "--roads",
+        default=",".join(robustness.DEFAULT_ROADS),
+        help="with --suite: comma-separated roads cycled over the episodes (default: %(default)s)",
+    )
     args = parser.parse_args(argv)
     if args.episodes < 1:
         parser.error(f"--episodes must be >= 1, got {args.episodes}")
@@ -102,6 +116,14 @@ def main(argv: list[str] | None = None) -> int:
             resolve_policy(n)
     except ValueError as exc:
         parser.error(str(exc))
+    if args.suite == "robustness":
+        if "passive" not in names:  # the suite's reference
+            names.insert(0, "passive")
+        roads = [r.strip() for r in args.roads.split(",") if r.strip()]
+        out = args.out if args.out is not None else Path(".")
+        factories = {n: resolve_policy(n) for n in names}
+        robustness.run_cli(factories, args.episodes, args.seed, roads, env_kwargs, out, progress=not args.no_progress)
+        return 0
     results = run(names, env_kwargs, args.episodes, args.seed, progress=not args.no_progress)
     print(format_table3(results))
     print()

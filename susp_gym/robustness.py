@@ -292,6 +292,7 @@ def run_cli(
     roads: Sequence[str],
     env_kwargs: Mapping[str, Any] | None,
     out_dir: str | Path,
+    progress: bool = True,
 ) -> RobustnessResult:
     """What ``python evaluate.py --suite robustness`` does: run, print the table, write json and plot."""
     import time
@@ -300,7 +301,9 @@ def run_cli(
 
     names = list(policies)
     start = time.perf_counter()
-    with tqdm(total=episodes * len(names), desc="robustness", unit="episode", leave=False) as bar:
+    with tqdm(
+        total=episodes * len(names), desc="robustness", unit="episode", leave=False, disable=not progress or None
+    ) as bar:
         result = run_suite(
             policies, episodes=episodes, seed=seed, roads=roads, env_kwargs=env_kwargs, progress=bar.update
         )
