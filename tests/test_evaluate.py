@@ -1,0 +1,86 @@
+"""evaluate.py: every policy, mean and spread over seeds, the files it writes."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import pytest
+
+import evaluate
+from baselines import CONTROLLERS
+from susp_gym.figures import FIGURE_FILES
+from susp_gym.metrics import TABLE3_KEYS
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def test_policy_all_out_dir_writes_every_file(tmp_path, capsys):
+    out = tmp_path / "run"
+    code = evaluate.main(
+        [
+            "--policy",
+            "all",
+            "--episodes",
+            "2",
+            "--seed",
+            "3",
+            "--env-kwargs",
+            '{"episode_seconds": 2.0}',
+            "--out",
+            str(out),
+            "--no-progress",
+        ]
+    )
+    assert code == 0
+    printed = capsys.readouterr().out
+    for name in CONTROLLERS:
+        assert name in printed
+    assert "paper pismc" in printed and "paper lqr" in printed and "paper passive" in printed
+
+    rows = json.loads((out / "metrics.json").read_text())
+    assert [r["policy"] for r in rows] == list(CONTROLLERS)
+    for row in rows:
+        assert row["episodes"] == 2
+        for key in (*TABLE3_KEYS, "peak_force", "failure_rate"):
+            assert key in row
+        for key in TABLE3_KEYS:
+            assert f"{key}_std" in row and row[f"{key}_std"] >= 0.0
+    by_name = {r["policy"]: r for r in rows}
+    assert by_name["lqr"]["rms_acc_std"] > 0.0  # two noise seeds really differ
+    assert by_name["pismc-paper"]["failure_rate"] == 1.0
+    assert by_name["passive"]["failure_rate"] == 0.0 and by_name["passive"]["peak_force"] == 0.0
+
+    with (out / "metrics.csv").open() as f:
+        table = list(csv.DictReader(f))
+    assert [r["policy"] for r in table] == list(CONTROLLERS)
+    assert float(table[0]["rms_acc"]) == pytest.approx(rows[0]["rms_acc"])
+
+    for fname in FIGURE_FILES:
+        data = (out / fname).read_bytes()
+        assert data[:8] == PNG_MAGIC and len(data) > 10_000
+
+
+def test_seeds_make_runs_repeatable(tmp_path):
+    args = ["--policy", "lqr", "--episodes", "1", "--env-kwargs", '{"episode_seconds": 1.0}', "--no-progress"]
+    evaluate.main([*args, "--seed", "5", "--out", str(tmp_path / "a"), "--no-figures"])
+    evaluate.main([*args, "--seed", "5", "--out", str(tmp_path / "b"), "--no-figures"])
+    a = json.loads((tmp_path / "a" / "metrics.json").read_text())
+    b = json.loads((tmp_path / "b" / "metrics.json").read_text())
+    assert a == b
+    assert not (tmp_path / "a" / FIGURE_FILES[0]).exists()
+
+
+def test_resolve_policy_and_errors():
+    for name in CONTROLLERS:
+        assert callable(evaluate.resolve_policy(name))
+    with pytest.raises(ValueError, match="unknown policy 'nope'"):
+        evaluate.resolve_policy("nope")
+    assert evaluate.parse_policies("lqr, pismc,lqr") == ["lqr", "pismc"]
+    assert evaluate.parse_policies("all") == list(CONTROLLERS)
+    with pytest.raises(SystemExit):
+        evaluate.main(["--policy", "nope", "--no-progress"])
+    with pytest.raises(SystemExit):
+        evaluate.main(["--episodes", "0", "--no-progress"])
+    with pytest.raises(SystemExit):
+        evaluate.main(["--env-kwargs", "[1]", "--no-progress"])
