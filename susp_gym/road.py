@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 from scipy.fft import irfft, next_fast_len
-from scipy.signal import lfilter
+from scipy.signal import lfilter, welch
 
 
 class Road(ABC):
@@ -113,6 +113,8 @@ ISO8608_N_MAX = 2.83  # cycles/m
 ISO8608_N00 = 0.011  # cycles/m
 ISO8608_METHODS: tuple[str, ...] = ("sinusoids", "filtered_noise")
 DEFAULT_SPEED = 20.0  # m/s (72 km/h): a country road; ISO roads, bumps and potholes use it
+# m: covers the env's last step past `duration` (at most dt / 2 = 0.05 s, 3 m at 60 m/s).
+PROFILE_MARGIN = 10.0
 DEFAULT_FADE_IN = 1.0  # s: one body period (about 1 Hz); starts the car gently on a random road
 
 
@@ -259,8 +261,13 @@ class ISO8608Road(Road):
         return np.where(inside, self.gd0 * (np.where(inside, n, 1.0) / ISO8608_N0) ** -ISO8608_WAVINESS, 0.0)
 
     def profile_length(self) -> float:
-        """Length (m) of road needed for the episode, with 1 s of margin."""
-        return self.speed * (self.duration + 1.0)
+        """Length (m) of road needed for the episode, ``speed * duration`` plus a margin.
+
+        The margin is a fixed distance, so that the realisation depends on the
+        distance driven only: the same seed gives the same road at 10 m/s for
+        30 s as at 20 m/s for 15 s.
+        """
+        return self.speed * self.duration + PROFILE_MARGIN
 
     def generate(self, rng: np.random.Generator, length: float | None = None) -> np.ndarray:
         """One realisation of the profile on the grid ``x = dx * arange(N)``, m.
@@ -318,6 +325,62 @@ class ISO8608Road(Road):
             f"ISO8608Road(class={self.road_class!r}, speed={self.speed}, duration={self.duration}, "
             f"method={self.method!r}{fixed})"
         )
+
+
+OCTAVE_CENTRES = tuple(2.0**k for k in range(-4, 2))  # cycles/m: ISO 8608 octave bands 1/16 .. 2
+
+
+def octave_psd_ratios(
+    road: ISO8608Road,
+    rng: np.random.Generator,
+    length: float = 20_000.0,
+    spacing: float = 0.05,
+    centres: tuple[float, ...] = OCTAVE_CENTRES,
+) -> dict[float, float]:
+    """Check a generator against the standard: Welch PSD of a long realisation over ``Gd(n)``, per octave.
+
+    The realisation is sampled through :meth:`ISO8608Road.height` (so the
+    interpolation is included) every ``spacing`` metres over ``length`` metres,
+    without fade-in. For each octave band ``[c / sqrt(2), c sqrt(2))`` the ratio
+    is the estimated band power over the band power of ISO 8608's
+    ``Gd(n) = Gd(n0) (n / n0)^-2``: 1 is a perfect match.
+
+    Args:
+        road: The road to check (its class, method, band and grid are used; its
+            speed and duration are not).
+        rng: Generator of the realisation.
+        length: Length of the realisation, m.
+        spacing: Sampling step, m.
+        centres: Octave centres, cycles/m.
+
+    Returns:
+        ``{centre: ratio}``.
+    """
+    probe = ISO8608Road(
+        road.road_class,
+        speed=1.0,
+        duration=length,
+        method=road.method,
+        n_min=road.n_min,
+        n_max=road.n_max,
+        dx=road.dx,
+        fade_in=0.0,
+    )
+    probe.reset(rng)
+    x = np.arange(0.0, length, spacing)
+    z = probe.height(x)  # at 1 m/s, t in s equals x in m
+    # Segments of ~400 m resolve the lowest octave (0.044-0.088 cycles/m) with
+    # about 18 lines, and a 20 km record averages ~100 of them.
+    nperseg = min(z.size, 2 ** round(math.log2(400.0 / spacing)))
+    n, psd = welch(z, fs=1.0 / spacing, nperseg=nperseg)
+    dn = n[1] - n[0]
+    out = {}
+    for c in centres:
+        lo, hi = c / math.sqrt(2.0), c * math.sqrt(2.0)
+        sel = (n >= lo) & (n < hi)
+        target = probe.gd0 * ISO8608_N0**2 * (1.0 / lo - 1.0 / hi)  # integral of Gd over the band
+        out[c] = float(psd[sel].sum() * dn / target)
+    return out
 
 
 # --------------------------------------------------------------------------- #
