@@ -27,8 +27,11 @@ class QuarterCarActiveEnv(gym.Env):
     ``m_s``) rides on a wheel (unsprung mass ``m_u``) through a cubic spring and a
     nonlinear damper; the wheel rides on the road through a linear tire spring
     (eq. 1-3, Table 1). An actuator between body and wheel applies the force
-    ``u``. The car drives over the paper's road (eq. 25): a 0.1 m bump peaking at
-    5 s and a 0.1 m pothole at 10 s, on a small periodic disturbance.
+    ``u``. By default the car drives over the paper's road (eq. 25): a 0.1 m bump
+    peaking at 5 s and a 0.1 m pothole at 10 s, on a small periodic disturbance.
+    Other roads (``road``): ISO 8608 random roads of class A to H at ``speed``, a
+    single cosine bump or pothole, a sine, or a road given by the user; see
+    :mod:`susp_gym.road` and ``docs/ROADS_AND_COMFORT.md``.
 
     Two noisy sensors measure the suspension deflection ``z_s - z_u`` and the
     relative velocity ``z_s' - z_u'`` (eq. 17). A Kalman filter on the
@@ -91,7 +94,10 @@ class QuarterCarActiveEnv(gym.Env):
       estimate is non-finite or leaves the observation bounds
       (``info["diverged"]``). The observation stays finite and inside its bounds.
     - Truncation: at the end of the road, ``episode_seconds`` (15 s, 1500 steps
-      by default), also enforced by the registered ``TimeLimit``.
+      by default), also enforced by the registered ``TimeLimit``. Each road
+      knows its length (a bump at 20 m/s: 5.25 s); ``episode_seconds`` sets the
+      length of a paper, ISO or sine road. An ISO road draws a new realisation
+      from ``np_random`` at every reset unless ``road_options={"seed": ...}``.
 
     ## Information
 
@@ -125,7 +131,16 @@ class QuarterCarActiveEnv(gym.Env):
     | `randomize`           | `False`              | `True`: draw the plant's parameters at every reset (m_s +/-20 %, |
     |                       |                      | k_s, k_sn, b_s, b_sn +/-15 % around `params`); or a dict        |
     |                       |                      | `{name: half-width or (low, high)}`, see `susp_gym.randomization` |
-    | `road`                | `"paper"`            | a `susp_gym.road.Road` or a road name                          |
+    | `road`                | `"paper"`            | `"paper"`, `"iso8608-A"` .. `"iso8608-H"`, `"bump"`, `"pothole"`, |
+    |                       |                      | `"sine"`; an (n, 2) array of (time s, height m) or a 1-D array  |
+    |                       |                      | with `road_options={"dt": s}`; a CSV path (time, height);      |
+    |                       |                      | or a `susp_gym.road.Road`. Arrays and CSVs: linear interpolation |
+    | `speed`               | `20.0`               | driving speed, m/s (ISO roads, bump, pothole; <= 60)            |
+    | `road_options`        | `None`               | dict for the named road: ISO `seed` (fix the realisation),     |
+    |                       |                      | `method` (`"sinusoids"`, `"filtered_noise"`), `n_min`, `n_max`, |
+    |                       |                      | `dx`, `fade_in` (s, 1.0); bump/pothole `height` (m, 0.1),       |
+    |                       |                      | `length` (m, 5), `start` (s, 1), `duration`; sine `amplitude`   |
+    |                       |                      | (m, 0.01), `frequency` (Hz, 1)                                 |
     | `sensor_std`          | `(2e-3, 2e-2)`       | sensor noise std: deflection (m), relative velocity (m/s)      |
     | `process_std`         | `(0, 0)`             | process-noise accelerations on body and wheel, m/s^2           |
     | `kf_q`, `kf_r`        | derived              | filter covariance diagonals (Q: 4, R: 2)                       |
