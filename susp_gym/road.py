@@ -39,6 +39,10 @@ class Road(ABC):
     def height(self, t: np.ndarray) -> np.ndarray:
         """Road height (m) at times ``t`` (s), same shape as ``t``."""
 
+    def describe(self) -> str:
+        """A label for tables and figure titles, e.g. ``"ISO 8608 class C at 20 m/s"``."""
+        return f"{self.name} road"
+
     def __repr__(self) -> str:
         return f"{type(self).__name__}(name={self.name!r}, duration={self.duration})"
 
@@ -319,6 +323,10 @@ class ISO8608Road(Road):
         z = np.interp(x, self.dx * np.arange(self._profile.size), self._profile)
         return z * _fade(t, self.fade_in)
 
+    def describe(self) -> str:
+        extra = "" if self.method == "sinusoids" else ", filtered noise"
+        return f"ISO 8608 class {self.road_class} at {self.speed:g} m/s{extra}"
+
     def __repr__(self) -> str:
         fixed = "" if self.seed is None else f", seed={self.seed}"
         return (
@@ -434,6 +442,9 @@ class BumpRoad(Road):
         shape = 0.5 * (1.0 - np.cos(2.0 * np.pi * x / self.length))
         return np.where(inside, self.sign * self.event_height * shape, 0.0)
 
+    def describe(self) -> str:
+        return f"{self.name} {self.event_height:g} m x {self.length:g} m at {self.speed:g} m/s"
+
     def __repr__(self) -> str:
         return (
             f"{type(self).__name__}(height={self.event_height}, length={self.length}, speed={self.speed}, "
@@ -470,6 +481,9 @@ class SineRoad(Road):
     def height(self, t: np.ndarray) -> np.ndarray:
         t = np.asarray(t, dtype=np.float64)
         return self.amplitude * np.sin(2.0 * np.pi * self.frequency * t)
+
+    def describe(self) -> str:
+        return f"sine {self.amplitude:g} m at {self.frequency:g} Hz"
 
     def __repr__(self) -> str:
         return f"SineRoad(amplitude={self.amplitude}, frequency={self.frequency}, duration={self.duration})"

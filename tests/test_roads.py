@@ -305,3 +305,10 @@ def test_env_drives_a_class_c_road() -> None:
     assert 1e-3 < np.std(zr) < 0.1
     assert np.all(np.abs(rtf) < 1.0)  # the tire stays on the ground
     assert 0.1 < np.sqrt(np.mean(np.square(acc))) < 5.0
+
+
+def test_describe_names_the_road_for_tables() -> None:
+    assert build_road("paper").describe() == "paper road"
+    assert build_road("iso8608-C", speed=20.0).describe() == "ISO 8608 class C at 20 m/s"
+    assert build_road("bump", speed=10.0).describe() == "bump 0.1 m x 5 m at 10 m/s"
+    assert build_road("sine", options={"amplitude": 0.02}).describe() == "sine 0.02 m at 1 Hz"
