@@ -195,9 +195,10 @@ class SDRELQR(Controller):
 
     The CARE is solved by Newton-Kleinman iteration started from the fixed LQR
     gain (:func:`lqr_newton`, relative tolerance 1e-10), with scipy's Schur
-    solver as the fallback; that costs about 0.1-0.3 ms per step, some 0.02-0.05 s
-    of solver time per simulated second at 100 Hz (a Schur solve each step would cost
-    about 0.3-0.5 s per simulated second on this machine).
+    solver as the fallback. Measured on the 2-core development machine: 0.4-0.8 ms
+    per step, mostly Python overhead, so a 15 s episode at 100 Hz takes about
+    0.7 s in all (0.05 s per simulated second); a scipy Schur solve at every step
+    costs 3-5 ms, 0.3-0.5 s per simulated second.
 
     Args:
         params, dt, max_force: See :class:`Controller`.

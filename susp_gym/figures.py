@@ -47,7 +47,7 @@ def save_figures(
     results: Sequence[EvaluationResult],
     out_dir: Path,
     estimation_policy: str | None = None,
-    dpi: int = 100,
+    dpi: int = 80,
 ) -> list[Path]:
     """Draw Figures 2-6 from the first episode of each result and save them as PNG.
 
@@ -98,7 +98,7 @@ def save_figures(
         ("RTF (-)", lambda t: t.rtf, "Fig. 6: relative tire force"),
     )
     for (ylabel, get, title), fname in zip(panels, FIGURE_FILES[1:], strict=True):
-        fig = Figure(figsize=(9, 3.6), layout="constrained")
+        fig = Figure(figsize=(10, 3.6), layout="constrained")
         ax = fig.subplots()
         if fname == FIGURE_FILES[1]:
             ax.plot(traj.time, traj.road, color="0.6", lw=1.0, ls=":", label="road z_r")
@@ -115,7 +115,7 @@ def save_figures(
         ax.set_ylabel(ylabel)
         ax.set_title(title + " (paper road)")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, ncol=4, loc="upper right")
+        ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.01, 0.5))  # outside: the traces fill the axes
         paths.append(out_dir / fname)
         fig.savefig(paths[-1], dpi=dpi)
     return paths

@@ -34,10 +34,9 @@ def _cell(mean: float, std: float | None, width: int, digits: int = 4) -> str:
     return f"{mean:.{digits}f}±{std:.{digits}f}".rjust(width)
 
 
-def _cell_auto(mean: float, std: float | None, width: int) -> str:
-    # Forces are in N (hundreds), ratios are below 1: pick the digits by size.
-    digits = 0 if abs(mean) >= 100 else 4
-    return _cell(mean, std, width, digits)
+def _cell_for(key: str, mean: float, std: float | None, width: int) -> str:
+    # Forces are in N (hundreds): whole newtons; the ratios and accelerations: four decimals.
+    return _cell(mean, std, width, 0 if key.endswith("force") else 4)
 
 
 def table_rows(results: Sequence[EvaluationResult]) -> list[dict[str, Any]]:
@@ -62,7 +61,9 @@ def format_table3(results: Sequence[EvaluationResult], keys: Sequence[str] = (*T
     lines = [head, "-" * len(head)]
     for res in results:
         s = res.summary
-        row = f"{res.name:<20}" + "".join(_cell_auto(s[k], s.get(f"{k}_std") if spread else None, width) for k in keys)
+        row = f"{res.name:<20}" + "".join(
+            _cell_for(k, s[k], s.get(f"{k}_std") if spread else None, width) for k in keys
+        )
         if passive is not None:
             row += f"  {100.0 * (s['rms_acc'] / passive - 1.0):+.1f} %"
         lines.append(row)
