@@ -17,6 +17,7 @@ if ENV_ID not in registry:
     register(
         id=ENV_ID,
         entry_point="susp_gym.envs.quarter_car:QuarterCarActiveEnv",
+        vector_entry_point="susp_gym.envs.quarter_car_vector:QuarterCarVectorEnv",
         max_episode_steps=EPISODE_STEPS,
     )
 

@@ -190,21 +190,38 @@ def step_batch(
     roads: np.ndarray,
     road_index: np.ndarray,
     noise: np.ndarray,
+    noise_j: np.ndarray,
     actions: np.ndarray,
+    active: np.ndarray,
     out: np.ndarray,
     work: np.ndarray,
 ) -> None:
-    """:func:`step_kernel` for every car of a batch, in parallel.
+    """:func:`step_kernel` for every active car of a batch, in parallel.
+
+    Each car draws its noise from its own pre-drawn block, exactly as the single
+    env does, so that car ``i`` of a batch seeded ``s`` and a single env seeded
+    ``s + i`` see the same noise.
 
     Args:
         st: (N, S_SIZE) car states.
         cfg: (N, C_SIZE) configurations.
         roads: (R, L) road bank; car i drives ``roads[road_index[i]]``.
         road_index: (N,) int.
-        noise: (N, N_NOISE) standard normals for this step.
+        noise: (N, B, N_NOISE) blocks of standard normals, one block per car.
+        noise_j: (N,) int, the next row of each car's block; advanced for every car stepped.
         actions: (N,) normalised forces.
+        active: (N,) bool; a car with ``False`` is left untouched (its ``out`` row too).
         out: (N, O_SIZE) outputs.
         work: (N, WORK_SIZE) scratch.
     """
     for i in prange(st.shape[0]):
-        step_kernel(st[i], cfg[i], roads[road_index[i]], noise[i], actions[i], out[i], work[i])
+        if active[i]:
+            step_kernel(st[i], cfg[i], roads[road_index[i]], noise[i, noise_j[i]], actions[i], out[i], work[i])
+            noise_j[i] += 1
+
+
+@njit(cache=True)
+def reset_batch(st: np.ndarray, index: np.ndarray, x0: np.ndarray, xhat0: np.ndarray, p0: np.ndarray) -> None:
+    """:func:`reset_kernel` for the cars ``index`` of a batch (N, S_SIZE), all from the same start."""
+    for i in index:
+        reset_kernel(st[i], x0, xhat0, p0)

@@ -49,10 +49,26 @@ def zoh_discretize(a: np.ndarray, g: np.ndarray, dt: float, phi: np.ndarray, gam
         dt: Sample time, s.
         phi: (n, n) output.
         gam: (n, m) output.
-        work: Scratch of at least 48 floats.
+        work: Scratch of at least 64 floats.
     """
     n = a.shape[0]
     m = g.shape[1]
+    # The filters' sizes get loops with constant bounds, which the compiler
+    # unrolls (about twice as fast); same operations in the same order.
+    if n == 4 and m == 2:
+        _zoh_sized(a, g, dt, phi, gam, work, 4, 2)
+    elif n == 4 and m == 1:
+        _zoh_sized(a, g, dt, phi, gam, work, 4, 1)
+    else:
+        _zoh_sized(a, g, dt, phi, gam, work, n, m)
+
+
+@njit(cache=True, inline="always")
+def _zoh_sized(
+    a: np.ndarray, g: np.ndarray, dt: float, phi: np.ndarray, gam: np.ndarray, work: np.ndarray, n: int, m: int
+) -> None:
+    # Scratch as whole 4x4 C-ordered blocks (only the leading n x n part is used):
+    # views of a view would be strided arrays, slower to index.
     norm = 0.0
     for i in range(n):
         row = 0.0
@@ -65,9 +81,9 @@ def zoh_discretize(a: np.ndarray, g: np.ndarray, dt: float, phi: np.ndarray, gam
         norm *= 0.5
         s += 1
     h = dt / (2.0**s)
-    ah = work[0:16].reshape((4, 4))[:n, :n]
-    psi = work[16:32].reshape((4, 4))[:n, :n]
-    tmp = work[32:48].reshape((4, 4))[:n, :n]
+    ah = work[0:16].reshape((4, 4))
+    psi = work[16:32].reshape((4, 4))
+    tmp = work[32:48].reshape((4, 4))
     for i in range(n):
         for j in range(n):
             ah[i, j] = a[i, j] * h
@@ -98,7 +114,7 @@ def zoh_discretize(a: np.ndarray, g: np.ndarray, dt: float, phi: np.ndarray, gam
             for r in range(n):
                 acc += psi[i, r] * g[r, j]
             gam[i, j] = acc * h
-    gtmp = work[48:64].reshape((4, 4))[:n, :m]
+    gtmp = work[48:64].reshape((4, 4))
     for _ in range(s):
         for i in range(n):
             for j in range(m):
@@ -164,11 +180,33 @@ def kf_predict(
     """Time update in place: ``x <- Phi x + Gamma u~``, ``P <- Phi P Phi^T + diag(q)``."""
     n = a.shape[0]
     m = g.shape[1]
-    phi = work[64:80].reshape((4, 4))[:n, :n]
-    gam = work[80:96].reshape((4, 4))[:n, :m]
-    tmp = work[96:112].reshape((4, 4))[:n, :n]
+    # Constant sizes for the filters' shapes, as in zoh_discretize.
+    if n == 4 and m == 2:
+        _predict_sized(xhat, cov, a, g, inputs, dt, q, work, 4, 2)
+    elif n == 4 and m == 1:
+        _predict_sized(xhat, cov, a, g, inputs, dt, q, work, 4, 1)
+    else:
+        _predict_sized(xhat, cov, a, g, inputs, dt, q, work, n, m)
+
+
+@njit(cache=True, inline="always")
+def _predict_sized(
+    xhat: np.ndarray,
+    cov: np.ndarray,
+    a: np.ndarray,
+    g: np.ndarray,
+    inputs: np.ndarray,
+    dt: float,
+    q: np.ndarray,
+    work: np.ndarray,
+    n: int,
+    m: int,
+) -> None:
+    phi = work[64:80].reshape((4, 4))
+    gam = work[80:96].reshape((4, 4))
+    tmp = work[96:112].reshape((4, 4))
     xn = work[112:116]
-    zoh_discretize(a, g, dt, phi, gam, work)
+    _zoh_sized(a, g, dt, phi, gam, work, n, m)
     for i in range(n):
         acc = 0.0
         for j in range(n):
@@ -200,10 +238,20 @@ def kf_update(
 ) -> None:
     """Measurement update in place for a two-channel measurement ``y = H x + v``, ``R = diag(r)``."""
     n = hm.shape[1]
-    ph = work[64:72].reshape((4, 2))[:n, :]  # P H^T
-    kg = work[72:80].reshape((4, 2))[:n, :]  # gain
-    ikh = work[80:96].reshape((4, 4))[:n, :n]
-    tmp = work[96:112].reshape((4, 4))[:n, :n]
+    if n == 4:  # constant size, as in zoh_discretize
+        _update_sized(xhat, cov, y, hm, r, work, 4)
+    else:
+        _update_sized(xhat, cov, y, hm, r, work, n)
+
+
+@njit(cache=True, inline="always")
+def _update_sized(
+    xhat: np.ndarray, cov: np.ndarray, y: np.ndarray, hm: np.ndarray, r: np.ndarray, work: np.ndarray, n: int
+) -> None:
+    ph = work[64:72].reshape((4, 2))  # P H^T
+    kg = work[72:80].reshape((4, 2))  # gain
+    ikh = work[80:96].reshape((4, 4))
+    tmp = work[96:112].reshape((4, 4))
     for i in range(n):
         for j in range(2):
             acc = 0.0

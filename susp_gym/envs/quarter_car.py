@@ -11,10 +11,64 @@ from gymnasium import spaces
 from susp_gym import core
 from susp_gym.envs.config import DEFAULT_KF_P0, OBS_BOUND_POS, OBS_BOUND_VEL, EnvConfig
 from susp_gym.params import QuarterCarParams
+from susp_gym.road import Road
 
 NOISE_BLOCK = 256  # steps of noise drawn from np_random at once: one draw call instead of 256
 
 OBS_HIGH = np.array([OBS_BOUND_POS, OBS_BOUND_VEL, OBS_BOUND_POS, OBS_BOUND_VEL], dtype=np.float32)
+
+_BIG = 1e300  # diverged scalars are clipped here: finite, and still obviously absurd
+_FLOAT_MAX = np.finfo(np.float64).max
+_SANITIZED_OUTPUTS = [core.O_ACC, core.O_RSD, core.O_RTF, core.O_REWARD]
+
+
+def road_is_fixed(road: Road) -> bool:
+    """Whether ``road`` draws nothing in ``reset`` (it keeps :meth:`Road.reset`, the no-op).
+
+    Such a road is the same every episode, so the envs sample it once instead of
+    at every reset (sampling the paper road on the physics grid takes milliseconds).
+    """
+    return type(road).reset is Road.reset
+
+
+def draw_episode(
+    config: EnvConfig, rng: np.random.Generator, fixed_road: np.ndarray | None = None
+) -> tuple[np.ndarray, QuarterCarParams]:
+    """Every random draw of an episode's start, in order: the road, then the plant's parameters.
+
+    The single and the batched env both start episodes here, so that a car of the
+    batch and a single env with the same seed draw the same numbers.
+
+    Args:
+        config: The env's options.
+        rng: The episode's generator (the env's ``np_random``, or the car's).
+        fixed_road: The samples of a road that draws nothing (:func:`road_is_fixed`), reused.
+
+    Returns:
+        ``(road, params)``: road heights on the physics grid, and the plant's parameters.
+    """
+    road = fixed_road if fixed_road is not None else config.sample_road(rng)
+    return road, config.draw_params(rng)
+
+
+def sanitize_diverged(obs: np.ndarray, state: np.ndarray, out: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Finite, in-bounds values to report for a diverged step; shared by the single and batched env.
+
+    Args:
+        obs: Estimates, (..., 4) float32.
+        state: True states, (..., 4).
+        out: Kernel outputs, (..., O_SIZE); a sanitized copy is returned.
+
+    Returns:
+        ``(obs, state, out)``: obs clipped to the observation bounds, NaN as 0;
+        state with NaN as 0 and infinities as the largest floats; the body
+        acceleration, RSD, RTF and reward of ``out`` within +-1e300.
+    """
+    obs = np.clip(np.nan_to_num(obs), -OBS_HIGH, OBS_HIGH)
+    state = np.nan_to_num(state, posinf=_FLOAT_MAX, neginf=-_FLOAT_MAX)
+    out = np.array(out)
+    out[..., _SANITIZED_OUTPUTS] = np.clip(np.nan_to_num(out[..., _SANITIZED_OUTPUTS]), -_BIG, _BIG)
+    return obs, state, out
 
 
 class QuarterCarActiveEnv(gym.Env):
@@ -70,11 +124,12 @@ class QuarterCarActiveEnv(gym.Env):
 
     ``r = 1 - min(cost, 2)`` with
 
-    ``cost = (z_s''/0.5)^2 + (RTF/0.25)^2 + 0.01 (u/max_force)^2 + b(|RSD|) + b(|RTF|)``,
+    ``cost = (z_s''/0.5)^2 + (RTF/0.25)^2 + 0.01 (u/max_force)^2 + 5 [b(|RSD|) + b(|RTF|)]``,
     ``b(z) = max(0, (z - 0.7) / 0.3)^2``,
 
     where ``RSD = (z_s - z_u)/x_r`` and ``RTF = K_t (z_u - z_r)/((m_s + m_u) g)``
-    (eq. 23-24). The barrier ``b`` grows as |RSD| or |RTF| approach 1. The
+    (eq. 23-24). The barrier ``b`` grows as |RSD| or |RTF| approach 1; with
+    its weight 5 it alone reaches the cap at 89 % of a limit. The
     weights can be changed with ``reward_weights``; see :mod:`susp_gym.reward`.
     The reward is for training; policies are scored by :mod:`susp_gym.metrics`.
 
@@ -173,7 +228,10 @@ class QuarterCarActiveEnv(gym.Env):
         self._work = np.zeros(core.WORK_SIZE)
         self._noise = np.zeros((NOISE_BLOCK, core.N_NOISE))
         self._noise_j = NOISE_BLOCK
-        self._road = np.zeros(2 * cfg.n_sub * cfg.n_steps + 1)
+        self._fixed_road = cfg.sample_road(np.random.default_rng(0)) if road_is_fixed(cfg.road) else None
+        self._road = self._fixed_road
+        self._p0 = np.array(DEFAULT_KF_P0)
+        self._zeros = np.zeros(4)
         self._n_steps = cfg.n_steps
         self._ready = False
 
@@ -188,12 +246,10 @@ class QuarterCarActiveEnv(gym.Env):
         super().reset(seed=seed)
         if options:
             raise ValueError(f"reset takes no options, got {sorted(options)}")
-        self._road = self.config.sample_road(self.np_random)
         # Model mismatch: a new truth for the plant; the nominal block of the config never changes.
-        self._true_params = self.config.draw_params(self.np_random)
+        self._road, self._true_params = draw_episode(self.config, self.np_random, self._fixed_road)
         self.config.pack_true_params(self._cfg, self._true_params)
-        zeros = np.zeros(4)
-        core.reset_kernel(self._st, zeros, zeros, np.array(DEFAULT_KF_P0))
+        core.reset_kernel(self._st, self._zeros, self._zeros, self._p0)
         self._noise_j = NOISE_BLOCK
         self._ready = True
         obs = self._st[core.S_XHAT : core.S_XHAT + 4].astype(np.float32)
@@ -223,24 +279,22 @@ class QuarterCarActiveEnv(gym.Env):
             self._refill_noise()
         core.step_kernel_block(self._st, self._cfg, self._road, self._noise, self._noise_j, a, self._out, self._work)
         self._noise_j += 1
-        acc, zr, rsd, rtf, y0, y1, rew, status, force = self._out.tolist()
+        out = self._out
         st = self._st
+        status = float(out[core.O_STATUS])
         if status >= core.STATUS_PAST_END:
             if status == core.STATUS_BAD_ACTION:
                 raise ValueError(f"action must be finite, got {action!r}")
             raise RuntimeError("the episode is over (end of road); call reset()")
-        diverged = status == core.STATUS_DIVERGED
-        terminated = diverged or status == core.STATUS_TRAVEL
         obs = st[core.S_XHAT : core.S_XHAT + 4].astype(np.float32)
         state = st[core.S_X : core.S_X + 4].copy()
+        diverged = status == core.STATUS_DIVERGED
+        terminated = diverged or status == core.STATUS_TRAVEL
         if diverged:
-            obs = np.clip(np.nan_to_num(obs), -OBS_HIGH, OBS_HIGH)
-            state = np.nan_to_num(state, posinf=np.finfo(np.float64).max, neginf=-np.finfo(np.float64).max)
-            big = 1e300
-            acc, rsd, rtf, rew = (float(np.clip(np.nan_to_num(v), -big, big)) for v in (acc, rsd, rtf, rew))
+            obs, state, out = sanitize_diverged(obs, state, out)
+        if terminated:
             self._ready = False
-        elif terminated:
-            self._ready = False
+        acc, zr, rsd, rtf, y0, y1, rew, status, force = out.tolist()
         truncated = bool(st[core.S_K] >= self._n_steps) and not terminated
         info = {
             "state": state,

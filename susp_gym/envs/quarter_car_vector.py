@@ -1,0 +1,317 @@
+"""``QuarterCarActive-v0`` as a native batched env: N cars stepped by one parallel kernel call."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from susp_gym import core
+from susp_gym.envs.config import DEFAULT_KF_P0, EnvConfig
+from susp_gym.envs.quarter_car import NOISE_BLOCK, OBS_HIGH, draw_episode, road_is_fixed, sanitize_diverged
+from susp_gym.params import QuarterCarParams
+
+
+class QuarterCarVectorEnv(VectorEnv):
+    """
+    ## Description
+
+    ``num_envs`` independent copies of :class:`~susp_gym.envs.quarter_car.QuarterCarActiveEnv`
+    (same car, road, sensors, filter and reward; see its docstring for the
+    physics) advanced together: one call of the parallel kernel
+    :func:`susp_gym.core.step_batch` steps every car, and it runs the very
+    :func:`susp_gym.core.step_kernel` the single env runs. Car ``i`` of a batch
+    seeded ``s`` reproduces a single env seeded ``s + i`` step for step: same
+    noise, same states, estimates, rewards and flags.
+
+    ## Action Space
+
+    ``Box(-1, 1, (num_envs, 1), float32)``: one normalised force per car (a
+    ``(num_envs,)`` array is accepted too). A non-finite action for a car that
+    is being stepped raises ``ValueError`` before any car moves.
+
+    ## Observation Space
+
+    ``Box(-high, high, (num_envs, 4), float32)``: each car's Kalman estimate
+    ``[z_s, z_s', z_u, z_u']`` (m, m/s), as in the single env.
+
+    ## Rewards
+
+    As in the single env; ``float64`` array of shape ``(num_envs,)``.
+
+    ## Starting State
+
+    As in the single env. Every random draw of car ``i`` (road realisation,
+    plant parameters when randomised, sensor and process noise) comes from
+    that car's own generator, seeded by :meth:`reset`.
+
+    ## Episode End
+
+    Per car, as in the single env: termination on the travel limit or
+    divergence, truncation at the end of the road or after
+    ``max_episode_steps`` (the registered limit, 1500, when made with
+    ``gym.make_vec``). Autoreset is ``AutoresetMode.NEXT_STEP``: the step after
+    a car's episode ended resets that car, ignores its action and returns its
+    first observation with reward 0 and both flags ``False``.
+
+    ## Information
+
+    ``info`` holds arrays over the cars, each key ``k`` with its mask ``_k``
+    (Gymnasium's vector convention): ``"state"`` (N, 4) and ``"road"`` (N,) for
+    every car; ``"body_acc"``, ``"force"``, ``"rsd"``, ``"rtf"``,
+    ``"measurement"`` (N, 2), ``"diverged"`` and ``"travel_exceeded"`` for the
+    cars that stepped; ``"params"`` (object array of ``QuarterCarParams``) for
+    the cars that were (auto)reset.
+
+    ## Arguments
+
+    ```python
+    >>> import gymnasium as gym
+    >>> import susp_gym
+    >>> envs = gym.make_vec("QuarterCarActive-v0", num_envs=1024, vectorization_mode="vector_entry_point")
+    >>> envs
+    QuarterCarVectorEnv(QuarterCarActive-v0, num_envs=1024)
+
+    ```
+
+    ``num_envs``, ``max_episode_steps`` (``None``: the end of the road), and
+    every keyword argument of the single env (see its Arguments table).
+
+    A deterministic road (the paper's) is sampled once and shared by all cars;
+    a random road keeps one realisation per car, ``num_envs`` rows of
+    ``2 * physics steps per episode + 1`` floats (240 MB at N = 1024 for the
+    default 15 s at 1 kHz).
+
+    ## Version History
+
+    * v0: Initial version.
+    """
+
+    metadata = {"render_modes": [], "render_fps": 100, "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        max_episode_steps: int | None = None,
+        render_mode: str | None = None,
+        **kwargs: Any,
+    ) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        if max_episode_steps is not None and (
+            isinstance(max_episode_steps, bool)
+            or not isinstance(max_episode_steps, (int, np.integer))
+            or max_episode_steps < 1
+        ):
+            raise ValueError(f"max_episode_steps must be None or an integer >= 1, got {max_episode_steps!r}")
+        if render_mode is not None:
+            raise ValueError(f"render_mode must be None (no rendering), got {render_mode!r}")
+        self.render_mode = render_mode
+        self.num_envs = n = int(num_envs)
+        self.config = cfg = EnvConfig.from_kwargs(kwargs)
+        self.dt = cfg.dt
+        self.max_force = cfg.max_force
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / cfg.dt)}
+        self.max_episode_steps = cfg.n_steps if max_episode_steps is None else min(cfg.n_steps, int(max_episode_steps))
+        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+        self.single_observation_space = spaces.Box(-OBS_HIGH, OBS_HIGH, dtype=np.float32)
+        self.action_space = batch_space(self.single_action_space, n)
+        self.observation_space = batch_space(self.single_observation_space, n)
+
+        self._cfg = np.tile(cfg.vector(), (n, 1))
+        self._st = np.zeros((n, core.S_SIZE))
+        self._out = np.zeros((n, core.O_SIZE))
+        self._work = np.zeros((n, core.WORK_SIZE))
+        self._noise = np.zeros((n, NOISE_BLOCK, core.N_NOISE))
+        self._noise_j = np.full(n, NOISE_BLOCK, dtype=np.int64)
+        if road_is_fixed(cfg.road):
+            self._fixed_road = cfg.sample_road(np.random.default_rng(0))
+            self._roads = self._fixed_road.reshape(1, -1)
+            self._road_index = np.zeros(n, dtype=np.int64)
+        else:
+            self._fixed_road = None
+            self._roads = np.zeros((n, 2 * cfg.n_sub * cfg.n_steps + 1))
+            self._road_index = np.arange(n, dtype=np.int64)
+        self._p0 = np.array(DEFAULT_KF_P0)
+        self._zeros = np.zeros(4)
+        self._true_params: list[QuarterCarParams] = [cfg.params] * n
+        self._rngs: list[np.random.Generator] | None = None
+        self._prev_done = np.zeros(n, dtype=bool)
+        self._all = np.ones(n, dtype=bool)
+
+    @property
+    def nominal_params(self) -> QuarterCarParams:
+        """The model a controller may be designed on (not the plant's true parameters)."""
+        return self.config.nominal_params
+
+    @property
+    def true_params(self) -> list[QuarterCarParams]:
+        """The plant's parameters of each car's current episode."""
+        return list(self._true_params)
+
+    def reset(
+        self, *, seed: int | Sequence[int | None] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset every car.
+
+        Args:
+            seed: ``None`` (continue each car's generator; fresh entropy the
+                first time), an int ``s`` (car ``i`` gets seed ``s + i``), or a
+                sequence of ``num_envs`` ints or ``None``.
+            options: Not supported; must be empty.
+        """
+        if options:
+            raise ValueError(f"reset takes no options, got {sorted(options)}")
+        n = self.num_envs
+        if seed is None:
+            seeds: list[int | None] = [None] * n
+        elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+            super().reset(seed=int(seed))
+            seeds = [int(seed) + i for i in range(n)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != n:
+                raise ValueError(f"seed must be None, an int or {n} seeds (one per car), got {len(seeds)}")
+        if self._rngs is None:
+            self._rngs = [seeding.np_random(s)[0] for s in seeds]
+        else:
+            for i, s in enumerate(seeds):
+                if s is not None:
+                    self._rngs[i] = seeding.np_random(s)[0]
+        index = np.arange(n)
+        self._reset_cars(index)
+        self._prev_done[:] = False
+        obs = self._st[:, core.S_XHAT : core.S_XHAT + 4].astype(np.float32)
+        info = {
+            "state": self._st[:, core.S_X : core.S_X + 4].copy(),
+            "_state": self._all.copy(),
+            "road": self._roads[self._road_index, 0].copy(),
+            "_road": self._all.copy(),
+            "params": self._params_array(index),
+            "_params": self._all.copy(),
+        }
+        return obs, info
+
+    def _params_array(self, index: np.ndarray) -> np.ndarray:
+        arr = np.full(self.num_envs, None, dtype=object)
+        for i in index:
+            arr[i] = self._true_params[i]
+        return arr
+
+    def _reset_cars(self, index: np.ndarray) -> None:
+        """Start a new episode for the cars ``index``, drawing from each car's generator."""
+        assert self._rngs is not None
+        for i in index:
+            road, params = draw_episode(self.config, self._rngs[i], self._fixed_road)
+            if self._fixed_road is None:
+                self._roads[i] = road
+            self.config.pack_true_params(self._cfg[i], params)
+            self._true_params[i] = params
+        self._noise_j[index] = NOISE_BLOCK
+        core.reset_batch(self._st, np.asarray(index, dtype=np.int64), self._zeros, self._zeros, self._p0)
+
+    def _actions(self, actions: Any, active: np.ndarray) -> np.ndarray:
+        a = np.asarray(actions, dtype=np.float64)
+        if a.size != self.num_envs or a.ndim > 2:
+            raise ValueError(
+                f"actions must have shape ({self.num_envs}, 1) or ({self.num_envs},), got {np.shape(actions)}"
+            )
+        a = a.reshape(self.num_envs)
+        finite = np.isfinite(a)
+        if not finite.all() and (active & ~finite).any():
+            bad = np.flatnonzero(active & ~finite)
+            raise ValueError(f"actions must be finite, got {a[bad[:5]]} for car(s) {bad[:5].tolist()}")
+        return a
+
+    def _advance(
+        self, a: np.ndarray, active: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Step the ``active`` cars once, without autoreset.
+
+        Returns:
+            ``(obs, state, out, terminated, truncated)``; rows of inactive cars
+            hold their current observation and state, zero outputs and ``False`` flags.
+        """
+        if self._rngs is None:
+            raise RuntimeError("call reset() before step()")
+        refill = np.flatnonzero(active & (self._noise_j >= NOISE_BLOCK))
+        if refill.size:
+            if self.config.noise:
+                for i in refill:
+                    self._noise[i] = self._rngs[i].standard_normal((NOISE_BLOCK, core.N_NOISE))
+            self._noise_j[refill] = 0
+        core.step_batch(
+            self._st,
+            self._cfg,
+            self._roads,
+            self._road_index,
+            self._noise,
+            self._noise_j,
+            a,
+            active,
+            self._out,
+            self._work,
+        )
+        st = self._st
+        out = self._out.copy()
+        out[~active] = 0.0
+        status = out[:, core.O_STATUS]
+        if (status >= core.STATUS_PAST_END).any():
+            # Unreachable through step(): episodes are cut at the end of the road.
+            raise RuntimeError("a car drove past the end of its road; call reset()")
+        obs = st[:, core.S_XHAT : core.S_XHAT + 4].astype(np.float32)
+        state = st[:, core.S_X : core.S_X + 4].copy()
+        diverged = status == core.STATUS_DIVERGED
+        terminated = diverged | (status == core.STATUS_TRAVEL)
+        truncated = (st[:, core.S_K] >= self.max_episode_steps) & ~terminated & active
+        if diverged.any():
+            rows = np.flatnonzero(diverged)
+            obs[rows], state[rows], out[rows] = sanitize_diverged(obs[rows], state[rows], out[rows])
+        return obs, state, out, terminated, truncated
+
+    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        reset_mask = self._prev_done
+        active = ~reset_mask
+        a = self._actions(actions, active)
+        if self._rngs is None:
+            raise RuntimeError("call reset() before step()")
+        reset_index = np.flatnonzero(reset_mask)
+        if reset_index.size:
+            self._reset_cars(reset_index)
+        obs, state, out, terminated, truncated = self._advance(a, active)
+        status = out[:, core.O_STATUS]
+        road = out[:, core.O_ZR]
+        if reset_index.size:
+            road[reset_index] = self._roads[self._road_index[reset_index], 0]
+        self._prev_done = terminated | truncated
+        info: dict[str, Any] = {
+            "state": state,
+            "_state": self._all,
+            "road": road,
+            "_road": self._all,
+            "body_acc": out[:, core.O_ACC],
+            "force": out[:, core.O_FORCE],
+            "rsd": out[:, core.O_RSD],
+            "rtf": out[:, core.O_RTF],
+            "measurement": out[:, core.O_Y : core.O_Y + 2],
+            "diverged": status == core.STATUS_DIVERGED,
+            "travel_exceeded": status == core.STATUS_TRAVEL,
+        }
+        for key in ("body_acc", "force", "rsd", "rtf", "measurement", "diverged", "travel_exceeded"):
+            info["_" + key] = active
+        if reset_index.size:
+            info["params"] = self._params_array(reset_index)
+            info["_params"] = reset_mask
+        return obs, out[:, core.O_REWARD], terminated, truncated, info
+
+    def close(self, **kwargs: Any) -> None:
+        self.closed = True
+
+    def __repr__(self) -> str:
+        name = self.spec.id if self.spec is not None else type(self).__name__
+        return f"QuarterCarVectorEnv({name}, num_envs={self.num_envs})"

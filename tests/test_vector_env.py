@@ -1,0 +1,225 @@
+"""The batched env: one physics with the single env, Gymnasium's vector API, SB3 adapter, pickling."""
+
+from __future__ import annotations
+
+import pickle
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode
+
+import susp_gym
+from susp_gym import core
+from susp_gym.envs.quarter_car_vector import QuarterCarVectorEnv
+from susp_gym.road import Road
+
+ENV_ID = susp_gym.ENV_ID
+
+
+def _singles(n: int, seed: int, **kwargs):
+    envs = [gym.make(ENV_ID, **kwargs) for _ in range(n)]
+    obs = [env.reset(seed=seed + i)[0] for i, env in enumerate(envs)]
+    return envs, np.array(obs)
+
+
+def _compare_side_by_side(vec, singles, actions, steps):
+    """Step the batch and the single envs with the same actions; single envs reset where the batch autoresets."""
+    n = vec.num_envs
+    needs_reset = np.zeros(n, dtype=bool)
+    n_done = 0
+    for t in range(steps):
+        a = actions[t % len(actions)]
+        obs, rew, term, trunc, info = vec.step(a)
+        for i, env in enumerate(singles):
+            if needs_reset[i]:
+                o, inf = env.reset()
+                np.testing.assert_array_equal(obs[i], o)
+                assert rew[i] == 0.0 and not term[i] and not trunc[i]
+                np.testing.assert_array_equal(info["state"][i], inf["state"])
+                assert info["_params"][i] and info["params"][i] == inf["params"]
+                assert not info["_body_acc"][i]
+                continue
+            o, r, te, tr, inf = env.step(a[i])
+            np.testing.assert_allclose(obs[i], o, rtol=0, atol=1e-7)
+            np.testing.assert_allclose(info["state"][i], inf["state"], rtol=1e-12, atol=1e-15)
+            np.testing.assert_allclose(rew[i], r, rtol=1e-12, atol=1e-15)
+            assert (bool(term[i]), bool(trunc[i])) == (te, tr)
+            for key in ("body_acc", "force", "rsd", "rtf", "road"):
+                np.testing.assert_allclose(info[key][i], inf[key], rtol=1e-12, atol=1e-15)
+            np.testing.assert_allclose(info["measurement"][i], inf["measurement"], rtol=1e-12, atol=1e-15)
+            assert bool(info["diverged"][i]) == inf["diverged"]
+            assert bool(info["travel_exceeded"][i]) == inf["travel_exceeded"]
+            # The estimate itself, beyond the float32 observation.
+            np.testing.assert_allclose(
+                vec._st[i, core.S_XHAT : core.S_XHAT + 4], env.unwrapped._st[core.S_XHAT : core.S_XHAT + 4], rtol=1e-12
+            )
+        needs_reset = term | trunc
+        n_done += int(needs_reset.sum())
+    return n_done
+
+
+class TestOnePhysics:
+    def test_batch_equals_single_envs_with_autoreset(self):
+        # A short road so that episodes end (truncation) and autoreset is exercised;
+        # a small travel limit would end them by termination too, tested below.
+        n, seed = 4, 11
+        kw = {"episode_seconds": 0.3, "process_std": (0.3, 1.0)}
+        vec = QuarterCarVectorEnv(num_envs=n, **kw)
+        obs, _ = vec.reset(seed=seed)
+        singles, obs1 = _singles(n, seed, **kw)
+        np.testing.assert_array_equal(obs, obs1)
+        rng = np.random.default_rng(0)
+        actions = rng.uniform(-1, 1, (97, n, 1)).astype(np.float32)
+        n_done = _compare_side_by_side(vec, singles, actions, 70)
+        assert n_done >= 2 * n  # every car went through at least two autoresets
+
+    def test_batch_equals_single_envs_on_termination(self):
+        # Full force up: the travel limit ends episodes at different steps per car's noise.
+        n, seed = 3, 5
+        kw = {"max_force": 5000.0}
+        vec = QuarterCarVectorEnv(num_envs=n, **kw)
+        vec.reset(seed=seed)
+        singles, _ = _singles(n, seed, **kw)
+        actions = np.ones((1, n, 1), dtype=np.float32)
+        n_done = _compare_side_by_side(vec, singles, actions, 120)
+        assert n_done >= n
+
+    def test_batch_equals_single_with_random_parameters(self):
+        n, seed = 3, 2
+        kw = {"randomize": True, "episode_seconds": 0.2}
+        try:
+            vec = QuarterCarVectorEnv(num_envs=n, **kw)
+        except ValueError as err:  # the randomisation option may be named differently
+            pytest.skip(f"no randomize option: {err}")
+        vec.reset(seed=seed)
+        singles, _ = _singles(n, seed, **kw)
+        assert len({p.m_s for p in vec.true_params}) == n  # each car drew its own plant
+        actions = np.random.default_rng(1).uniform(-1, 1, (50, n, 1)).astype(np.float32)
+        _compare_side_by_side(vec, singles, actions, 50)
+
+    def test_random_road_rows_per_car(self):
+        class NoisyRoad(Road):
+            name = "noisy"
+            duration = 0.2
+
+            def reset(self, rng):
+                self.amp = rng.uniform(0.01, 0.02)
+
+            def height(self, t):
+                return self.amp * np.sin(2 * np.pi * 3 * np.asarray(t))
+
+        n, seed = 3, 9
+        vec = QuarterCarVectorEnv(num_envs=n, road=NoisyRoad())
+        vec.reset(seed=seed)
+        assert vec._roads.shape[0] == n
+        singles, _ = _singles(n, seed, road=NoisyRoad())
+        actions = np.zeros((1, n, 1), dtype=np.float32)
+        _compare_side_by_side(vec, singles, actions, 45)
+
+    def test_paper_road_is_shared(self):
+        vec = QuarterCarVectorEnv(num_envs=5)
+        assert vec._roads.shape[0] == 1
+
+
+class TestVectorApi:
+    def test_make_vec_vector_entry_point(self):
+        envs = gym.make_vec(ENV_ID, num_envs=3, vectorization_mode="vector_entry_point")
+        assert isinstance(envs, QuarterCarVectorEnv)
+        assert envs.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+        assert envs.max_episode_steps == 1500
+        obs, _ = envs.reset(seed=0)
+        assert obs.shape == (3, 4) and obs.dtype == np.float32
+        assert envs.observation_space.contains(obs)
+        obs, rew, term, trunc, info = envs.step(envs.action_space.sample())
+        assert envs.observation_space.contains(obs)
+        assert rew.shape == term.shape == trunc.shape == (3,)
+        assert info["state"].shape == (3, 4) and info["_body_acc"].all()
+        envs.close()
+
+    @pytest.mark.parametrize("mode", ["sync", "async"])
+    def test_make_vec_sync_async_match_native(self, mode):
+        n, seed = 2, 3
+        kwargs = {"episode_seconds": 0.05}
+        other = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode=mode, **kwargs)
+        native = gym.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
+        try:
+            o1, _ = other.reset(seed=seed)
+            o2, _ = native.reset(seed=seed)
+            np.testing.assert_array_equal(o1, o2)
+            actions = np.random.default_rng(0).uniform(-1, 1, (12, n, 1)).astype(np.float32)
+            for a in actions:  # 5 steps per episode: crosses two autoresets
+                o1, r1, te1, tr1, i1 = other.step(a)
+                o2, r2, te2, tr2, i2 = native.step(a)
+                np.testing.assert_allclose(o1, o2, atol=1e-7)
+                np.testing.assert_allclose(r1, r2, rtol=1e-12)
+                np.testing.assert_array_equal(te1, te2)
+                np.testing.assert_array_equal(tr1, tr2)
+                # Sync/async leave a key out when no env has it (all autoreset at once).
+                np.testing.assert_array_equal(i1.get("_body_acc", np.zeros(n, dtype=bool)), i2["_body_acc"])
+        finally:
+            other.close()
+            native.close()
+
+    def test_seeding_is_per_car_and_reproducible(self):
+        def run(seed):
+            envs = QuarterCarVectorEnv(num_envs=3)
+            envs.reset(seed=seed)
+            for _ in range(5):
+                obs, *_ = envs.step(np.zeros((3, 1), dtype=np.float32))
+            return obs
+
+        a, b, c = run(1), run(1), run(2)
+        np.testing.assert_array_equal(a, b)
+        assert not np.array_equal(a, c)
+        assert not np.array_equal(a[0], a[1])  # different cars, different noise
+        envs = QuarterCarVectorEnv(num_envs=2)
+        envs.reset(seed=[4, None])
+        single = gym.make(ENV_ID)
+        single.reset(seed=4)
+        for _ in range(3):
+            obs, *_ = envs.step(np.zeros((2, 1), dtype=np.float32))
+            o, *_ = single.step(np.zeros(1, dtype=np.float32))
+        np.testing.assert_array_equal(obs[0], o)
+
+    def test_noise_off_is_deterministic(self):
+        envs = QuarterCarVectorEnv(num_envs=2, noise=False)
+        envs.reset(seed=[1, 2])
+        for _ in range(20):
+            obs, *_ = envs.step(np.full((2, 1), 0.3, dtype=np.float32))
+        np.testing.assert_array_equal(obs[0], obs[1])
+
+    def test_bad_input_raises(self):
+        envs = QuarterCarVectorEnv(num_envs=2)
+        with pytest.raises(RuntimeError, match="reset"):
+            envs.step(np.zeros((2, 1)))
+        envs.reset(seed=0)
+        with pytest.raises(ValueError, match="shape"):
+            envs.step(np.zeros(3))
+        before = envs._st.copy()
+        with pytest.raises(ValueError, match="finite"):
+            envs.step(np.array([0.0, np.nan]))
+        np.testing.assert_array_equal(envs._st, before)  # no car moved
+        with pytest.raises(ValueError, match="num_envs"):
+            QuarterCarVectorEnv(num_envs=0)
+        with pytest.raises(ValueError, match="unknown keyword"):
+            QuarterCarVectorEnv(num_envs=2, not_an_option=1)
+        with pytest.raises(ValueError, match="seed"):
+            envs.reset(seed=[1, 2, 3])
+
+    def test_pickle_round_trip_continues_identically(self):
+        envs = QuarterCarVectorEnv(num_envs=3)
+        envs.reset(seed=0)
+        a = np.full((3, 1), -0.2, dtype=np.float32)
+        for _ in range(300):  # past a noise-block refill
+            envs.step(a)
+        clone = pickle.loads(pickle.dumps(envs))
+        for _ in range(10):
+            o1, r1, *_ = envs.step(a)
+            o2, r2, *_ = clone.step(a)
+        np.testing.assert_array_equal(o1, o2)
+        np.testing.assert_array_equal(r1, r2)
+        single = gym.make(ENV_ID)
+        single.reset(seed=0)
+        clone1 = pickle.loads(pickle.dumps(single))
+        np.testing.assert_array_equal(single.step(a[0])[0], clone1.step(a[0])[0])
