@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import math
+import pickle
+import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.utils.env_checker import check_env
 from scipy.signal import welch
 
 import susp_gym  # noqa: F401  (registers the env)
@@ -312,3 +315,18 @@ def test_describe_names_the_road_for_tables() -> None:
     assert build_road("iso8608-C", speed=20.0).describe() == "ISO 8608 class C at 20 m/s"
     assert build_road("bump", speed=10.0).describe() == "bump 0.1 m x 5 m at 10 m/s"
     assert build_road("sine", options={"amplitude": 0.02}).describe() == "sine 0.02 m at 1 Hz"
+
+
+@pytest.mark.parametrize("road", ["iso8608-C", "bump", "pothole", "sine"])
+def test_env_checker_and_pickle_on_other_roads(road: str) -> None:
+    env = gym.make("QuarterCarActive-v0", road=road, speed=15.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env.unwrapped, skip_render_check=True)
+    twin = pickle.loads(pickle.dumps(env))
+    obs_a, _ = env.reset(seed=3)
+    obs_b, _ = twin.reset(seed=3)
+    for _ in range(20):
+        obs_a, *_ = env.step(np.array([0.3], dtype=np.float32))
+        obs_b, *_ = twin.step(np.array([0.3], dtype=np.float32))
+    np.testing.assert_array_equal(obs_a, obs_b)
