@@ -7,9 +7,14 @@
 The constant 1 makes staying alive worth something, so an agent never gains by
 ending the episode at the travel limit; the cap bounds the reward to
 [1 - COST_CAP, 1]. The barrier ``b`` is zero below 70 % of a limit and reaches
-1 at the limit (|RSD| = 1: travel used up; |RTF| = 1: the wheel unloads). The
-reference values put the passive car on the paper road at a cost of about 0.2
-per step, so SAC and PPO see rewards of order one without reward scaling.
+1 at the limit (|RSD| = 1: travel used up; |RTF| = 1: the wheel unloads). Its
+default weight 5 makes it cost as much as the cap at 89 % of a limit: with the
+earlier weight 1, SAC (the hyperparameters of ``agents/configs/sac.json``, seed
+0) learned to hold the body level over the pothole until the travel ran out
+(|RSD| >= 1 in its evaluations at 15k, 20k and 25k steps): a barrier as gentle
+as the comfort term did not keep it off the stop. The reference values put the passive car on the paper road at a cost
+of about 0.2 per step, so SAC and PPO see rewards of order one without reward
+scaling.
 
 The reward is a training signal only; policies are scored by
 :mod:`susp_gym.metrics`.
@@ -25,7 +30,8 @@ RTF_REF = 0.25  # dimensionless: dynamic tire load a quarter of the static load
 LIMIT_START = 0.7  # fraction of a limit where the barrier starts
 COST_CAP = 2.0
 
-DEFAULT_REWARD_WEIGHTS = {"acc": 1.0, "rtf": 1.0, "force": 0.01, "limit": 1.0}
+# limit = 5: the barrier alone reaches COST_CAP at 89 % of a limit (see the module docstring).
+DEFAULT_REWARD_WEIGHTS = {"acc": 1.0, "rtf": 1.0, "force": 0.01, "limit": 5.0}
 WEIGHT_ORDER = ("acc", "rtf", "force", "limit")
 
 

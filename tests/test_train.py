@@ -1,0 +1,176 @@
+"""train.py: every algorithm trains and saves a loadable model; Ctrl-C saves; --resume continues."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# A few hundred steps, with each algorithm's first update early enough to happen.
+SHORT = {
+    "sac": ["-p", "learning_starts=100", "-p", "batch_size=32"],
+    "tqc": ["-p", "learning_starts=100", "-p", "batch_size=32"],
+    "td3": ["-p", "learning_starts=100", "-p", "batch_size=32"],
+    "ddpg": ["-p", "learning_starts=100", "-p", "batch_size=32"],
+    "ppo": ["--n-envs", "2", "-p", "n_steps=64", "-p", "batch_size=64", "-p", "n_epochs=2"],
+    "a2c": ["--n-envs", "2", "-p", "n_steps=16"],
+}
+FAST_ALGOS = ("sac", "ppo")  # the others train the same way: marked slow
+
+
+def run_train(args: list[str], timeout: float = 300) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    return subprocess.run(
+        [sys.executable, str(ROOT / "train.py"), *args],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+def short_run(algo: str, out: Path, steps: int = 300, eval_freq: int = 200) -> subprocess.CompletedProcess:
+    args = ["--algo", algo, "--total-timesteps", str(steps), "--out", str(out), "--no-progress"]
+    args += ["--eval-freq", str(eval_freq), "--eval-episodes", "1", *SHORT[algo]]
+    proc = run_train(args)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return proc
+
+
+@pytest.fixture(scope="module")
+def sac_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("sac_run")
+    short_run("sac", out)
+    return out
+
+
+@pytest.mark.parametrize("algo", [a if a in FAST_ALGOS else pytest.param(a, marks=pytest.mark.slow) for a in SHORT])
+def test_every_algorithm_trains_and_saves_a_loadable_model(algo: str, tmp_path: Path) -> None:
+    from agents import load_agent
+
+    short_run(algo, tmp_path, eval_freq=0)
+    for name in ("config.json", "last_model.zip", "best_model.zip"):
+        assert (tmp_path / name).is_file(), name
+    assert any((tmp_path / "tb").rglob("events.out.tfevents.*")), "no TensorBoard log"
+    record = json.loads((tmp_path / "config.json").read_text())
+    assert record["algo"] == algo
+    assert record["timesteps_done"] >= 300
+    assert record["hyperparams"]["policy"] == "MlpPolicy"
+    agent = load_agent(tmp_path / "last_model.zip")
+    action, _ = agent.predict(np.zeros(4, dtype=np.float32))
+    assert action.shape == (1,)
+    assert np.all(np.abs(action) <= 1)
+
+
+def test_run_directory_holds_config_and_shared_metric_evaluations(sac_run: Path) -> None:
+    record = json.loads((sac_run / "config.json").read_text())
+    assert record["command"].startswith("python train.py --algo sac")
+    assert record["env_kwargs"] == {}
+    assert record["hyperparams"]["learning_starts"] == 100  # the -p override was applied
+    assert record["hyperparams"]["gamma"] == 0.99  # the committed default was kept
+    assert record["wall_time_s"] > 0 and record["steps_per_s"] > 0
+    rows = [json.loads(line) for line in (sac_run / "evaluations.jsonl").read_text().splitlines()]
+    assert len(rows) == 1 and rows[0]["timesteps"] == 200
+    for key in ("rms_acc", "peak_acc", "peak_rsd", "peak_rtf", "rms_rtf", "failure_rate"):
+        assert np.isfinite(rows[0][key]), key
+    assert not (sac_run / "vecnormalize.pkl").exists()  # SAC's default: the fixed feature map only
+
+
+def test_env_kwargs_reach_the_training_and_evaluation_envs(tmp_path: Path) -> None:
+    args = ["--algo", "sac", "--total-timesteps", "150", "--out", str(tmp_path), "--no-progress"]
+    args += ["--eval-freq", "100", "--eval-episodes", "1", "-p", "learning_starts=50", "-p", "batch_size=16"]
+    args += ["--env-kwargs", '{"noise": false, "episode_seconds": 2.0}']
+    proc = run_train(args)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rows = [json.loads(line) for line in (tmp_path / "evaluations.jsonl").read_text().splitlines()]
+    assert rows[0]["rms_acc"] > 0
+    assert rows[0]["steps"] == 200  # a 2 s episode, not the default 15 s
+    assert json.loads((tmp_path / "config.json").read_text())["env_kwargs"]["episode_seconds"] == 2.0
+
+
+def test_bad_options_are_rejected_with_a_message(tmp_path: Path) -> None:
+    proc = run_train(["--algo", "sac", "-p", "nonsense", "--out", str(tmp_path)])
+    assert proc.returncode != 0
+    assert "KEY=VALUE" in proc.stderr
+    proc = run_train(["--algo", "sac", "--env-kwargs", "[1]", "--out", str(tmp_path)])
+    assert proc.returncode != 0
+    assert "JSON object" in proc.stderr
+    proc = run_train(["--algo", "sac", "--total-timesteps", "0", "--out", str(tmp_path)])
+    assert proc.returncode != 0
+    assert "--total-timesteps" in proc.stderr
+
+
+def test_ctrl_c_saves_the_model_and_resume_continues(tmp_path: Path) -> None:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    cmd = [sys.executable, str(ROOT / "train.py"), "--algo", "sac", "--total-timesteps", "100000"]
+    cmd += ["--out", str(tmp_path), "--no-progress", "--eval-freq", "0", "-p", "learning_starts=50"]
+    cmd += ["-p", "batch_size=16"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()
+        assert line.startswith("training sac"), line + proc.stderr.read()
+        time.sleep(4.0)  # into the update loop (learning_starts is 50 steps)
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err[-3000:]
+    assert "interrupted: saving the model" in out
+    record = json.loads((tmp_path / "config.json").read_text())
+    assert record["interrupted"] is True
+    done = record["timesteps_done"]
+    assert 50 < done < 100000
+    assert (tmp_path / "replay_buffer.pkl").is_file()
+
+    from agents import load_agent
+
+    load_agent(tmp_path / "last_model.zip")
+    target = done + 100
+    res = run_train(["--resume", str(tmp_path), "--total-timesteps", str(target), "--no-progress"])
+    assert res.returncode == 0, res.stderr[-3000:]
+    record = json.loads((tmp_path / "config.json").read_text())
+    assert record["timesteps_done"] == target
+    assert record["interrupted"] is False
+    assert len(record["sessions"]) == 2
+    assert record["hyperparams"]["batch_size"] == 16  # the run's own settings, not the defaults
+
+
+def test_save_load_round_trip_gives_identical_deterministic_actions(tmp_path: Path) -> None:
+    import gymnasium as gym
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from agents import load_agent
+    from agents.agent import Agent
+    from agents.features import FeatureVecEnv
+
+    venv = FeatureVecEnv(DummyVecEnv([lambda: gym.make("QuarterCarActive-v0")]))
+    model = SAC("MlpPolicy", venv, seed=3, learning_starts=10, batch_size=8, policy_kwargs={"net_arch": [16]})
+    model.learn(40)
+    obs = np.random.default_rng(0).normal(scale=[0.05, 0.2, 0.05, 0.5], size=(64, 4)).astype(np.float32)
+    before, _ = Agent(model).predict(obs, deterministic=True)
+    model.save(tmp_path / "sac_model.zip")
+    after, _ = load_agent(tmp_path / "sac_model.zip").predict(obs, deterministic=True)
+    np.testing.assert_array_equal(before, after)
+    assert np.ptp(before) > 0  # not a constant policy: the comparison can fail
+
+
+def test_evaluation_path_scores_a_freshly_trained_model(sac_run: Path) -> None:
+    from agents import load_agent
+    from susp_gym.evaluation import evaluate
+
+    res = evaluate("fresh", lambda env: load_agent(sac_run / "best_model.zip", env), episodes=2, seed=0)
+    assert len(res.episodes) == 2
+    assert res.summary["rms_acc"] > 0
+    assert res.trajectory.force.shape[0] == res.summary["steps"] or res.summary["failure_rate"] > 0
