@@ -195,10 +195,10 @@ class SDRELQR(Controller):
 
     The CARE is solved by Newton-Kleinman iteration started from the fixed LQR
     gain (:func:`lqr_newton`, relative tolerance 1e-10), with scipy's Schur
-    solver as the fallback. Measured on the 2-core development machine: 0.4-0.8 ms
-    per step, mostly Python overhead, so a 15 s episode at 100 Hz takes about
-    0.7 s in all (0.05 s per simulated second); a scipy Schur solve at every step
-    costs 3-5 ms, 0.3-0.5 s per simulated second.
+    solver as the fallback. Measured on the shared 2-core development machine:
+    0.4-1.4 ms per step (mostly Python overhead; the range is the machine's load),
+    so a 15 s episode at 100 Hz takes 0.65-1.6 s in all, 0.04-0.1 s per simulated
+    second. A scipy Schur solve at every step is about 9x slower (3-13 ms).
 
     Args:
         params, dt, max_force: See :class:`Controller`.

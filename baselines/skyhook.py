@@ -19,7 +19,7 @@ DEFAULT_DAMPING_RATIO = 0.7  # DOMAIN.md section 5: c_sky ~ 2 * 0.7 * sqrt(K_s m
 def skyhook_gain(params: QuarterCarParams, damping_ratio: float = DEFAULT_DAMPING_RATIO) -> float:
     """``c_sky = 2 zeta sqrt(K_s m_s)`` (N s/m): the body mode on its spring gets damping ratio ``zeta``.
 
-    For Table 1 and zeta = 0.7 this is 3121 N s/m.
+    For Table 1 and zeta = 0.7 this is 3122 N s/m.
     """
     if not (math.isfinite(damping_ratio) and damping_ratio >= 0):
         raise ValueError(f"damping_ratio must be finite and >= 0, got {damping_ratio}")
