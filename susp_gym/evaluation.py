@@ -141,3 +141,71 @@ def summarize_table(results: Sequence[EvaluationResult], keys: Sequence[str]) ->
             row[k] = v
         table.append(row)
     return table
+
+
+def rollout_batch(envs: Any, policy: Policy, seed: int | Sequence[int], deterministic: bool = True) -> list[Trajectory]:
+    """One episode per car of a batched env (``QuarterCarVectorEnv``), recorded like :func:`rollout`.
+
+    Car ``i`` is reset with seed ``seed + i`` (or ``seed[i]``), which makes its
+    episode the one a single env reset with that seed runs, step for step; the
+    policy sees the whole batch at once. A car whose episode has ended is left
+    out of the record (its autoreset step is not recorded).
+
+    Args:
+        envs: A ``QuarterCarVectorEnv`` (``NEXT_STEP`` autoreset).
+        policy: Anything with a batched ``predict`` (observations of shape (n, 4)).
+        seed: First seed, or one seed per car.
+        deterministic: Passed to ``predict``.
+    """
+    base = envs.unwrapped if hasattr(envs, "unwrapped") else envs
+    n_cars = base.num_envs
+    n_max = base.max_episode_steps
+    seeds = [int(seed) + i for i in range(n_cars)] if np.isscalar(seed) else [int(s) for s in seed]
+    state = np.empty((n_max, n_cars, 4))
+    estimate = np.empty((n_max, n_cars, 4))
+    scalars = np.empty((n_max, n_cars, 6))  # road, body_acc, force, rsd, rtf, reward
+    measurement = np.empty((n_max, n_cars, 2))
+    obs, reset_info = envs.reset(seed=seeds)
+    params = list(reset_info["params"])
+    length = np.zeros(n_cars, dtype=np.int64)
+    failed = np.zeros(n_cars, dtype=bool)
+    diverged = np.zeros(n_cars, dtype=bool)
+    running = np.ones(n_cars, dtype=bool)
+    policy_state = None
+    episode_start = np.ones((n_cars,), dtype=bool)
+    k = 0
+    while running.any() and k < n_max:
+        action, policy_state = policy.predict(
+            obs, state=policy_state, episode_start=episode_start, deterministic=deterministic
+        )
+        episode_start = np.zeros((n_cars,), dtype=bool)
+        obs, reward, terminated, truncated, info = envs.step(action)
+        state[k] = info["state"]
+        estimate[k] = obs
+        scalars[k] = np.stack([info["road"], info["body_acc"], info["force"], info["rsd"], info["rtf"], reward], axis=1)
+        measurement[k] = info["measurement"]
+        k += 1
+        length[running] = k
+        ended = running & (terminated | truncated)
+        failed |= running & terminated
+        diverged |= running & info["diverged"]
+        running &= ~ended
+    trajectories = []
+    for i in range(n_cars):
+        n = length[i]
+        trajectories.append(
+            Trajectory(
+                dt=base.dt,
+                state=state[:n, i].copy(),
+                estimate=estimate[:n, i].copy(),
+                road=scalars[:n, i, 0].copy(),
+                body_acc=scalars[:n, i, 1].copy(),
+                force=scalars[:n, i, 2].copy(),
+                rsd=scalars[:n, i, 3].copy(),
+                rtf=scalars[:n, i, 4].copy(),
+                reward=scalars[:n, i, 5].copy(),
+                failed=bool(failed[i]),
+                extra={"measurement": measurement[:n, i].copy(), "diverged": bool(diverged[i]), "params": params[i]},
+            )
+        )
+    return trajectories

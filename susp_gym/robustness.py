@@ -32,13 +32,14 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from susp_gym.evaluation import Policy, rollout
+from susp_gym.evaluation import Policy, rollout, rollout_batch
 from susp_gym.metrics import episode_metrics
 from susp_gym.randomization import relative_deviation
 
-SUITE_METRICS: tuple[str, ...] = ("rms_acc", "peak_acc", "peak_rsd", "peak_rtf", "rms_rtf")
+SUITE_METRICS: tuple[str, ...] = ("rms_acc", "peak_acc", "wk_rms_acc", "peak_rsd", "peak_rtf", "rms_rtf")
 HEADLINE_METRICS: tuple[str, ...] = ("rms_acc", "peak_rsd", "peak_rtf")
 DEFAULT_ROADS: tuple[str, ...] = ("paper", "iso8608-C")
+DEFAULT_BATCH = 250  # cars per batched env: a random road keeps 240 kB per car
 CVAR_ALPHA = 0.05  # worst 5 % (robustness issue)
 REFERENCE = "passive"
 
@@ -128,6 +129,7 @@ def run_suite(
     env_kwargs: Mapping[str, Any] | None = None,
     env_id: str = "QuarterCarActive-v0",
     progress: Callable[[int], None] | None = None,
+    batch_size: int | None = DEFAULT_BATCH,
 ) -> RobustnessResult:
     """Run every policy on the same ``episodes`` seeded draws and roads.
 
@@ -140,12 +142,16 @@ def run_suite(
         randomize: The env's ``randomize`` option (``True``: the default ranges).
         env_kwargs: Further ``gym.make`` options shared by all runs.
         env_id: Registered env id.
-        progress: Called with 1 after each policy-episode.
+        progress: Called with the number of policy-episodes just finished.
+        batch_size: Cars per batched env (the env's ``vector_entry_point``), which gives the
+            same episodes as the single env, faster; ``None`` runs the single env episode by episode.
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     if not roads:
         raise ValueError("roads must name at least one road")
+    if batch_size is not None and (isinstance(batch_size, bool) or int(batch_size) != batch_size or batch_size < 1):
+        raise ValueError(f"batch_size must be None or an integer >= 1, got {batch_size!r}")
     kwargs = dict(env_kwargs or {})
     for reserved in ("road", "randomize"):
         if reserved in kwargs:
@@ -153,32 +159,58 @@ def run_suite(
     if REFERENCE not in policies:
         raise ValueError(f"policies must include {REFERENCE!r}, the reference; got {sorted(policies)}")
     names = [REFERENCE, *(n for n in policies if n != REFERENCE)]
-    envs = [gym.make(env_id, road=road, randomize=randomize, **kwargs) for road in roads]
-    built = [{name: policies[name](env) for name in names} for env in envs]
-    records: list[dict[str, Any]] = []
-    for i in range(episodes):
-        j = i % len(roads)
-        env = envs[j]
-        rec: dict[str, Any] = {"seed": seed + i, "road": _road_label(roads[j])}
-        for name in names:
-            traj = rollout(env, built[j][name], seed=seed + i)
-            m = episode_metrics(traj)
-            rec[name] = {k: m[k] for k in SUITE_METRICS}
-            rec[name]["failed"] = bool(m["failed"])
-            rec[name]["diverged"] = bool(traj.extra.get("diverged", False))
-            if name == REFERENCE and traj.extra.get("params") is not None:
-                rec["params"] = relative_deviation(traj.extra["params"], env.unwrapped.nominal_params)
-            if progress is not None:
-                progress(1)
-        records.append(rec)
-    for env in envs:
-        env.close()
+    records: list[dict[str, Any]] = [
+        {"seed": seed + i, "road": _road_label(roads[i % len(roads)])} for i in range(episodes)
+    ]
+    ranges = None
+    used_vector = False
+    for j, road in enumerate(roads):
+        index = list(range(j, episodes, len(roads)))
+        if not index:
+            continue
+        env_kwargs_j = {"road": road, "randomize": randomize, **kwargs}
+        probe = gym.make(env_id, **env_kwargs_j)
+        ranges = probe.unwrapped.config.param_ranges
+        nominal = probe.unwrapped.nominal_params
+        vectorized = batch_size is not None and probe.spec is not None and probe.spec.vector_entry_point is not None
+        chunks = [index[k : k + batch_size] for k in range(0, len(index), batch_size)] if vectorized else [index]
+        used_vector |= vectorized
+        for chunk in chunks:
+            env = (
+                gym.make_vec(env_id, num_envs=len(chunk), vectorization_mode="vector_entry_point", **env_kwargs_j)
+                if vectorized
+                else probe
+            )
+            for name in names:
+                policy = policies[name](env)
+                if vectorized:
+                    trajs = rollout_batch(env, policy, seed=[seed + i for i in chunk])
+                    if progress is not None:
+                        progress(len(chunk))
+                else:
+                    trajs = []
+                    for i in chunk:
+                        trajs.append(rollout(env, policy, seed=seed + i))
+                        if progress is not None:
+                            progress(1)
+                for i, traj in zip(chunk, trajs, strict=True):
+                    m = episode_metrics(traj)
+                    rec = records[i]
+                    rec[name] = {k: m[k] for k in SUITE_METRICS}
+                    rec[name]["failed"] = bool(m["failed"])
+                    rec[name]["diverged"] = bool(traj.extra.get("diverged", False))
+                    if name == REFERENCE and traj.extra.get("params") is not None:
+                        rec["params"] = relative_deviation(traj.extra["params"], nominal)
+            if env is not probe:
+                env.close()
+        probe.close()
     config = {
         "suite": "robustness",
         "episodes": episodes,
         "seed": seed,
         "roads": [_road_label(r) for r in roads],
-        "randomize": _ranges_label(envs[0].unwrapped.config.param_ranges),
+        "randomize": _ranges_label(ranges),
+        "batched": used_vector,
         "env_kwargs": {
             k: repr(v) if not isinstance(v, (int, float, str, bool, list)) else v for k, v in kwargs.items()
         },

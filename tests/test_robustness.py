@@ -115,8 +115,9 @@ class _Gain:
         self.bias = bias
 
     def predict(self, observation, state=None, episode_start=None, deterministic=True):
-        a = np.clip(np.asarray(observation, dtype=np.float64) @ self.gain + self.bias, -1, 1)
-        return np.array([a], dtype=np.float32), state
+        obs = np.asarray(observation, dtype=np.float64)
+        a = np.clip(obs @ self.gain + self.bias, -1, 1).astype(np.float32)
+        return a[..., None], state
 
 
 def _suite_policies():
@@ -186,3 +187,15 @@ def test_suite_rejects_bad_input() -> None:
         run_suite(_suite_policies(), episodes=0)
     with pytest.raises(ValueError, match="must not set 'road'"):
         run_suite(_suite_policies(), episodes=1, env_kwargs={"road": "paper"})
+
+
+def test_batched_suite_equals_single_env_suite() -> None:
+    from susp_gym.robustness import run_suite
+
+    kwargs = {"episode_seconds": 1.0}
+    pols = _suite_policies()
+    single = run_suite(pols, episodes=5, seed=2, roads=("paper", "sine"), env_kwargs=kwargs, batch_size=None)
+    batched = run_suite(pols, episodes=5, seed=2, roads=("paper", "sine"), env_kwargs=kwargs, batch_size=2)
+    assert single.config["batched"] is False and batched.config["batched"] is True
+    assert [ep["road"] for ep in batched.episodes] == ["paper", "sine", "paper", "sine", "paper"]
+    assert batched.to_json()["episodes"] == single.to_json()["episodes"]
