@@ -223,3 +223,57 @@ class TestVectorApi:
         single.reset(seed=0)
         clone1 = pickle.loads(pickle.dumps(single))
         np.testing.assert_array_equal(single.step(a[0])[0], clone1.step(a[0])[0])
+
+
+class TestSb3Adapter:
+    def test_matches_dummy_vec_env_of_single_envs(self):
+        from stable_baselines3.common.vec_env import DummyVecEnv
+
+        from susp_gym.sb3 import make_sb3_vec_env
+
+        n, seed = 3, 5
+        kw = {"episode_seconds": 0.2}
+        ours = make_sb3_vec_env(n, seed=seed, monitor=False, info_keys=("body_acc", "rsd"), **kw)
+        ref = DummyVecEnv([lambda: gym.make(ENV_ID, **kw) for _ in range(n)])
+        ref.seed(seed)
+        np.testing.assert_array_equal(ours.reset(), ref.reset())
+        rng = np.random.default_rng(0)
+        n_done = 0
+        for _ in range(50):  # 20 steps per episode: two same-step resets per car
+            a = rng.uniform(-1, 1, (n, 1)).astype(np.float32)
+            o1, r1, d1, i1 = ours.step(a)
+            o2, r2, d2, i2 = ref.step(a)
+            np.testing.assert_allclose(o1, o2, atol=1e-7)
+            np.testing.assert_allclose(r1, r2, rtol=1e-6)
+            assert r1.dtype == np.float32
+            np.testing.assert_array_equal(d1, d2)
+            for x, y in zip(i1, i2, strict=True):
+                np.testing.assert_allclose(x["body_acc"], y["body_acc"], rtol=1e-12)
+                assert ("terminal_observation" in x) == ("terminal_observation" in y)
+                if "terminal_observation" in y:
+                    n_done += 1
+                    np.testing.assert_allclose(x["terminal_observation"], y["terminal_observation"], atol=1e-7)
+                    assert x["TimeLimit.truncated"] == y["TimeLimit.truncated"]
+        assert n_done == 2 * n
+        assert ours.get_attr("dt") == [0.01] * n
+        with pytest.raises(ValueError, match="info key"):
+            make_sb3_vec_env(2, info_keys=("nope",))
+
+    def test_ppo_trains_through_adapter(self):
+        from stable_baselines3 import PPO
+
+        from susp_gym.sb3 import make_sb3_vec_env
+
+        venv = make_sb3_vec_env(4, seed=0, episode_seconds=0.5)  # 50-step episodes: VecMonitor sees some
+        model = PPO("MlpPolicy", venv, n_steps=64, batch_size=64, n_epochs=1, seed=0, device="cpu")
+        before = [p.detach().clone() for p in model.policy.parameters()]
+        model.learn(total_timesteps=512)
+        assert model.num_timesteps >= 512
+        assert len(model.ep_info_buffer) >= 4  # episodes completed and logged
+        after = list(model.policy.parameters())
+        changed = any(not np.allclose(b.numpy(), p.detach().numpy()) for b, p in zip(before, after, strict=True))
+        assert changed
+        obs = venv.reset()
+        action, _ = model.predict(obs, deterministic=True)
+        assert action.shape == (4, 1)
+        venv.close()
