@@ -21,4 +21,26 @@ if ENV_ID not in registry:
         max_episode_steps=EPISODE_STEPS,
     )
 
-__all__ = ["ENV_ID", "PAPER_PARAMS", "PaperRoad", "QuarterCarParams", "Road", "__version__"]
+
+def episode_steps(**env_kwargs: object) -> int:
+    """Control steps of an episode of ``QuarterCarActive-v0`` made with these keyword arguments.
+
+    Pass it as ``gym.make(ENV_ID, max_episode_steps=episode_steps(**kw), **kw)``
+    when the episode is longer than the registered 1500 steps (a shorter ``dt``
+    or a longer road), so that the ``TimeLimit`` does not cut it short.
+    """
+    from susp_gym.envs.config import EnvConfig
+
+    return EnvConfig.from_kwargs(dict(env_kwargs)).n_steps
+
+
+__all__ = [
+    "ENV_ID",
+    "EPISODE_STEPS",
+    "PAPER_PARAMS",
+    "PaperRoad",
+    "QuarterCarParams",
+    "Road",
+    "__version__",
+    "episode_steps",
+]

@@ -237,3 +237,12 @@ class TestOptions:
         _, _, c = rollout(gym.make("QuarterCarActive-v0", noise=False, process_std=(0.5, 5.0)), seed=0, n=200)
         _, _, d = rollout(gym.make("QuarterCarActive-v0", noise=False), seed=0, n=200)
         np.testing.assert_array_equal(c[-1]["state"], d[-1]["state"])  # noise=False turns it off too
+
+
+def test_episode_steps_gives_the_full_road_at_another_dt():
+    kw = {"dt": 0.005, "noise": False}
+    n = susp_gym.episode_steps(**kw)
+    assert n == 3000
+    env = gym.make("QuarterCarActive-v0", max_episode_steps=n, **kw)
+    _, rewards, _ = rollout(env)
+    assert len(rewards) == 3000

@@ -149,7 +149,10 @@ class QuarterCarActiveEnv(gym.Env):
       estimate is non-finite or leaves the observation bounds
       (``info["diverged"]``). The observation stays finite and inside its bounds.
     - Truncation: at the end of the road, ``episode_seconds`` (15 s, 1500 steps
-      by default), also enforced by the registered ``TimeLimit``. Each road
+      by default), also enforced by the registered ``TimeLimit`` of 1500 steps.
+      An episode longer than 1500 steps (a shorter ``dt``, a longer road) needs
+      ``gym.make(..., max_episode_steps=susp_gym.episode_steps(**kwargs))``,
+      or the ``TimeLimit`` cuts it at 1500 steps. Each road
       knows its length (a bump at 20 m/s: 5.25 s); ``episode_seconds`` sets the
       length of a paper, ISO or sine road. An ISO road draws a new realisation
       from ``np_random`` at every reset unless ``road_options={"seed": ...}``.
