@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import math
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
+import susp_gym  # noqa: F401  (registers the env)
 from susp_gym import comfort
 from susp_gym.metrics import Trajectory, aggregate, episode_metrics
 
@@ -144,3 +146,20 @@ def test_aggregate_band_is_the_band_of_the_mean() -> None:
     rows[1]["wk_rms_acc"], rows[1]["comfort_band"] = 2.0, 4
     # Mean 1.1 m/s^2 is "uncomfortable" (3); the mean of the indices would say 2.
     assert aggregate(rows)["comfort_band"] == 3
+
+
+def test_wk_from_the_100_hz_record_matches_the_1_khz_record() -> None:
+    """Passive car on class C at 20 m/s, control at 1 kHz: a_w and VDV from every 10th sample agree to 1 %."""
+    env = gym.make("QuarterCarActive-v0", road="iso8608-C", speed=20.0, noise=False, dt=0.001, max_episode_steps=15000)
+    env.reset(seed=0)
+    acc = []
+    for _ in range(15000):
+        _, _, terminated, truncated, info = env.step(np.zeros(1, dtype=np.float32))
+        acc.append(info["body_acc"])
+        if terminated or truncated:
+            break
+    a = np.array(acc)
+    assert a.size == 15000
+    every_10th = a[9::10]  # what the default 10 ms control step records
+    assert comfort.wk_rms(every_10th, 100.0) == pytest.approx(comfort.wk_rms(a, 1000.0), rel=0.01)
+    assert comfort.wk_vdv(every_10th, 100.0) == pytest.approx(comfort.wk_vdv(a, 1000.0), rel=0.01)

@@ -14,6 +14,8 @@ from scipy.signal import welch
 
 import susp_gym  # noqa: F401  (registers the env)
 from susp_gym.envs.config import EnvConfig
+from susp_gym.params import QuarterCarParams
+from susp_gym.plant import linear_matrices
 from susp_gym.road import (
     ISO8608_CLASSES,
     ISO8608_GD0,
@@ -330,3 +332,21 @@ def test_env_checker_and_pickle_on_other_roads(road: str) -> None:
         obs_a, *_ = env.step(np.array([0.3], dtype=np.float32))
         obs_b, *_ = twin.step(np.array([0.3], dtype=np.float32))
     np.testing.assert_array_equal(obs_a, obs_b)
+
+
+def test_passive_car_on_class_c_matches_linear_theory() -> None:
+    """RMS body acceleration of the passive car against sqrt(int |H(f)|^2 Gd(f/v)/v df) of its linear part.
+
+    The printed damper's quadratic term and the cubic spring add about 1.5 % at this level (5 seeds:
+    1.192 vs 1.174 m/s^2); one 13 s realisation scatters by about 1.5 %.
+    """
+    speed = 20.0
+    a_f, _, e = linear_matrices(QuarterCarParams())
+    f = np.linspace(0.011 * speed, 2.83 * speed, 4000)
+    h = np.array([a_f[1] @ np.linalg.solve(2j * np.pi * fi * np.eye(4) - a_f, e[:, 0]) for fi in f])
+    theory = math.sqrt(np.trapezoid(np.abs(h) ** 2 * iso8608_psd(f / speed, "C") / speed, f))
+    env = gym.make("QuarterCarActive-v0", road="iso8608-C", speed=speed, noise=False)
+    env.reset(seed=1)
+    acc = [env.step(np.zeros(1, dtype=np.float32))[4]["body_acc"] for _ in range(1500)]
+    sim = float(np.sqrt(np.mean(np.square(acc[200:]))))  # after the 1 s fade-in and its transient
+    assert sim == pytest.approx(theory, rel=0.06)
