@@ -137,16 +137,20 @@ def make_train_env(cfg: TrainConfig, normalize: bool, run_dir: Path | None = Non
     """The training VecEnv: the native batched env when available, else DummyVecEnv; then features."""
     import gymnasium as gym
     from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+    from stable_baselines3.common.vec_env import VecNormalize
 
-    import susp_gym
+    import susp_gym  # noqa: F401  (registers the env)
     from agents.features import FeatureVecEnv
 
     n_envs = int(cfg.n_envs or 1)
     base_seed = TRAIN_SEED_BASE + 1000 * cfg.seed
-    native = getattr(susp_gym, "make_sb3_vec_env", None)
-    if native is not None and n_envs > 1:
-        venv = VecMonitor(native(n_envs, seed=base_seed, **cfg.env_kwargs))
+    try:  # the native batched env (one parallel kernel call for all cars), if this version has it
+        from susp_gym.sb3 import make_sb3_vec_env
+    except ImportError:
+        make_sb3_vec_env = None
+    if make_sb3_vec_env is not None and n_envs > 1:
+        # Same seeds (car i: base_seed + i) and numbers as make_vec_env below; VecMonitor included.
+        venv = make_sb3_vec_env(n_envs, seed=base_seed, **cfg.env_kwargs)
     else:
         venv = make_vec_env(lambda: gym.make(ENV_ID, **cfg.env_kwargs), n_envs=n_envs, seed=base_seed)
     venv = FeatureVecEnv(venv)

@@ -1,0 +1,118 @@
+"""Copy a trained model into ``agents/trained/`` as a small file, with its record beside it.
+
+    python -m agents.ship runs/QuarterCarActive-v0__sac__s0__20261213-212230 --name sac
+
+Writes ``agents/trained/<name>.zip`` (the run's ``best_model.zip`` by default,
+with the optimisers' moment estimates dropped: they matter only for further
+training and would double the file), the VecNormalize statistics if the run used
+them, and ``<name>.json``: the training command, seed, steps, wall time and
+steps per second from the run's ``config.json``, and the evaluation figures of
+:func:`susp_gym.evaluation.evaluate` over ``--episodes`` noise seeds from 0 on
+the run's env (the paper road by default).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+from collections import defaultdict
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+from agents.agent import CONFIG_NAME, TRAINED_DIR, load_agent
+from agents.algos import algo_class
+
+REPORT_KEYS = ("rms_acc", "peak_acc", "peak_rsd", "peak_rtf", "rms_rtf", "rms_force", "return", "failure_rate")
+
+
+def strip_optimizer_state(model: Any) -> None:
+    """Drop every optimiser's per-parameter state (Adam moments); the weights are untouched."""
+    names, _ = model._get_torch_save_params()
+    for name in names:
+        obj = model
+        for part in name.split("."):
+            obj = getattr(obj, part)
+        if hasattr(obj, "state") and hasattr(obj, "param_groups"):
+            obj.state = defaultdict(dict)
+
+
+def ship(run_dir: Path, name: str, model_file: str = "best_model.zip", episodes: int = 5) -> dict[str, Any]:
+    """Ship ``run_dir/model_file`` as agent ``name``; returns the record written to ``<name>.json``."""
+    from susp_gym.evaluation import evaluate
+
+    record = json.loads((run_dir / CONFIG_NAME).read_text())
+    src = run_dir / model_file
+    model = algo_class(record["algo"]).load(src, device="cpu")
+    strip_optimizer_state(model)
+    TRAINED_DIR.mkdir(parents=True, exist_ok=True)
+    dst = TRAINED_DIR / f"{name}.zip"
+    model.save(dst)
+    stats = src.with_suffix(".vecnormalize.pkl") if model_file == "best_model.zip" else run_dir / "vecnormalize.pkl"
+    if stats.is_file():
+        shutil.copy(stats, TRAINED_DIR / f"{name}.vecnormalize.pkl")
+
+    evals = []
+    log = run_dir / "evaluations.jsonl"
+    if log.is_file():
+        evals = [json.loads(line) for line in log.read_text().splitlines()]
+    res = evaluate(name, lambda env: load_agent(dst, env), env_kwargs=record["env_kwargs"], episodes=episodes, seed=0)
+    evaluation = {k: res.summary[k] for k in REPORT_KEYS}
+    evaluation.update({f"{k}_std": res.summary[f"{k}_std"] for k in REPORT_KEYS if f"{k}_std" in res.summary})
+    evaluation["max_peak_rsd"] = max(r["peak_rsd"] for r in res.episodes)
+    evaluation["max_peak_rtf"] = max(r["peak_rtf"] for r in res.episodes)
+    evaluation["episodes"] = episodes
+    evaluation["seeds"] = f"0..{episodes - 1}"
+    best_at = None
+    if model_file == "best_model.zip":
+        within = [e for e in evals if e.get("within_limits")]
+        if within:
+            best_at = min(within, key=lambda e: e["rms_acc"])["timesteps"]
+    out = {
+        "name": name,
+        "algo": record["algo"],
+        "command": record["command"],
+        "seed": record["seed"],
+        "total_timesteps": record["total_timesteps"],
+        "timesteps_done": record["timesteps_done"],
+        "model": model_file,
+        "model_saved_at_timesteps": best_at if model_file == "best_model.zip" else record["timesteps_done"],
+        "wall_time_s": record["wall_time_s"],
+        "steps_per_s": record["steps_per_s"],
+        "cpu": record.get("cpu"),
+        "machine": "2 cores shared with 4 other training/test jobs",
+        "torch_threads": record.get("torch_threads"),
+        "env_kwargs": record["env_kwargs"],
+        "hyperparams": record["hyperparams"],
+        "versions": record.get("versions"),
+        "evaluation": evaluation,
+        "training_evaluations": evals,
+        "shipped": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+    }
+    (TRAINED_DIR / f"{name}.json").write_text(json.dumps(out, indent=2) + "\n")
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("run_dir", type=Path, help="a train.py run directory")
+    parser.add_argument("--name", required=True, help="shipped name, e.g. sac")
+    parser.add_argument("--model", default="best_model.zip", help="model file in the run (best_model.zip)")
+    parser.add_argument("--episodes", type=int, default=5, help="evaluation noise seeds (0, 1, ...)")
+    args = parser.parse_args(argv)
+    if not (args.run_dir / CONFIG_NAME).is_file():
+        parser.error(f"{args.run_dir} is not a run directory (no {CONFIG_NAME})")
+    out = ship(args.run_dir, args.name, args.model, args.episodes)
+    ev = out["evaluation"]
+    print(
+        f"shipped {TRAINED_DIR / (args.name + '.zip')}: rms_acc {ev['rms_acc']:.4f}, peak_acc {ev['peak_acc']:.4f}, "
+        f"max peak_rsd {ev['max_peak_rsd']:.3f}, max peak_rtf {ev['max_peak_rtf']:.3f}, "
+        f"failures {ev['failure_rate']:.0%} over {args.episodes} seeds"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
