@@ -203,8 +203,9 @@ class ISO8608Road(Road):
         speed: Driving speed, m/s.
         duration: Length of the road in seconds.
         method: ``"sinusoids"`` or ``"filtered_noise"``.
-        n_min: Lowest spatial frequency, cycles/m (``"sinusoids"`` only).
-        n_max: Highest spatial frequency, cycles/m (``"sinusoids"`` only).
+        n_min: Lowest spatial frequency, cycles/m; ``None`` for 0.011 (``"sinusoids"`` only).
+        n_max: Highest spatial frequency, cycles/m; ``None`` for 2.83 (``"sinusoids"`` only;
+            it also sets the default ``dx``).
         dx: Spatial grid step, m; ``None`` for ``1 / (32 n_max)``.
         fade_in: Length of the fade-in, s (0 for none).
         seed: Fix the realisation to this seed; ``None`` draws a new one per reset.
@@ -217,8 +218,8 @@ class ISO8608Road(Road):
         duration: float = 15.0,
         *,
         method: str = "sinusoids",
-        n_min: float = ISO8608_N_MIN,
-        n_max: float = ISO8608_N_MAX,
+        n_min: float | None = None,
+        n_max: float | None = None,
         dx: float | None = None,
         fade_in: float = DEFAULT_FADE_IN,
         seed: int | None = None,
@@ -230,8 +231,13 @@ class ISO8608Road(Road):
         if method not in ISO8608_METHODS:
             raise ValueError(f"method must be one of {list(ISO8608_METHODS)}, got {method!r}")
         self.method = method
-        self.n_min = _check_positive("n_min", n_min, "cycles/m")
-        self.n_max = _check_positive("n_max", n_max, "cycles/m")
+        if method == "filtered_noise" and (n_min is not None or n_max is not None):
+            raise ValueError(
+                "n_min and n_max set the band of method 'sinusoids'; 'filtered_noise' has the cut-on "
+                f"n00 = {ISO8608_N00} cycles/m and no upper limit (choose the grid with dx)"
+            )
+        self.n_min = _check_positive("n_min", ISO8608_N_MIN if n_min is None else n_min, "cycles/m")
+        self.n_max = _check_positive("n_max", ISO8608_N_MAX if n_max is None else n_max, "cycles/m")
         if self.n_min >= self.n_max:
             raise ValueError(f"n_min must be < n_max, got n_min={self.n_min}, n_max={self.n_max} cycles/m")
         self.dx = 1.0 / (32.0 * self.n_max) if dx is None else _check_positive("dx", dx, "m")
@@ -369,8 +375,8 @@ def octave_psd_ratios(
         speed=1.0,
         duration=length,
         method=road.method,
-        n_min=road.n_min,
-        n_max=road.n_max,
+        n_min=road.n_min if road.method == "sinusoids" else None,
+        n_max=road.n_max if road.method == "sinusoids" else None,
         dx=road.dx,
         fade_in=0.0,
     )

@@ -139,6 +139,7 @@ def test_random_road_needs_reset_and_covers_its_duration() -> None:
         ({"speed": 0.0}, "speed must be"),
         ({"method": "fft"}, "method must be one of"),
         ({"n_min": 3.0}, "n_min must be < n_max"),
+        ({"method": "filtered_noise", "n_max": 5.0}, "n_min and n_max set the band"),
         ({"dx": 0.5}, "dx must be <="),
         ({"fade_in": -1.0}, "fade_in must be"),
         ({"seed": -1}, "seed must be"),
