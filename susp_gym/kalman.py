@@ -32,7 +32,13 @@ from susp_gym.params import P_BS, P_BSN, P_KS, P_KSN, P_KT, P_MS, P_MU, P_ODD, Q
 from susp_gym.sensors import H_MATRIX
 
 _TAYLOR_ORDER = 10  # with ||A dt / 2^s|| <= 0.5 the truncation error is below 1e-10
-N_WORK = 64  # floats of scratch a filter step needs
+N_WORK = 96  # floats of scratch zoh_discretize needs
+
+# Offsets of the scratch blocks in ``work`` (4x4 blocks row-major with stride 4 unless noted).
+_W_AH, _W_PSI, _W_TMP, _W_GTMP = 0, 16, 32, 48  # zoh_discretize
+_W_PHI, _W_GAM = 64, 80  # its results, read by kf_predict
+_W_PTMP, _W_XN = 96, 112  # kf_predict: Phi P, the new estimate (4)
+_W_PH, _W_KG, _W_IKH, _W_UTMP = 64, 72, 80, 96  # kf_update: P H^T and K (stride 2), I - K H, a product
 
 
 @njit(cache=True)
@@ -49,26 +55,30 @@ def zoh_discretize(a: np.ndarray, g: np.ndarray, dt: float, phi: np.ndarray, gam
         dt: Sample time, s.
         phi: (n, n) output.
         gam: (n, m) output.
-        work: Scratch of at least 64 floats.
+        work: Scratch of at least ``N_WORK`` floats.
     """
     n = a.shape[0]
     m = g.shape[1]
     # The filters' sizes get loops with constant bounds, which the compiler
     # unrolls (about twice as fast); same operations in the same order.
     if n == 4 and m == 2:
-        _zoh_sized(a, g, dt, phi, gam, work, 4, 2)
+        _zoh_sized(a, g, dt, work, 4, 2)
     elif n == 4 and m == 1:
-        _zoh_sized(a, g, dt, phi, gam, work, 4, 1)
+        _zoh_sized(a, g, dt, work, 4, 1)
     else:
-        _zoh_sized(a, g, dt, phi, gam, work, n, m)
+        _zoh_sized(a, g, dt, work, n, m)
+    for i in range(n):
+        for j in range(n):
+            phi[i, j] = work[_W_PHI + 4 * i + j]
+        for j in range(m):
+            gam[i, j] = work[_W_GAM + 4 * i + j]
 
 
 @njit(cache=True, inline="always")
-def _zoh_sized(
-    a: np.ndarray, g: np.ndarray, dt: float, phi: np.ndarray, gam: np.ndarray, work: np.ndarray, n: int, m: int
-) -> None:
-    # Scratch as whole 4x4 C-ordered blocks (only the leading n x n part is used):
-    # views of a view would be strided arrays, slower to index.
+def _zoh_sized(a: np.ndarray, g: np.ndarray, dt: float, work: np.ndarray, n: int, m: int) -> None:
+    # Leaves Phi at work[_W_PHI:] and Gamma at work[_W_GAM:], row-major with stride 4.
+    # All scratch is indexed flat: a reshaped view costs a runtime call and a
+    # reference count per use, more than the arithmetic of these 4x4 products.
     norm = 0.0
     for i in range(n):
         row = 0.0
@@ -81,14 +91,11 @@ def _zoh_sized(
         norm *= 0.5
         s += 1
     h = dt / (2.0**s)
-    ah = work[0:16].reshape((4, 4))
-    psi = work[16:32].reshape((4, 4))
-    tmp = work[32:48].reshape((4, 4))
     for i in range(n):
         for j in range(n):
-            ah[i, j] = a[i, j] * h
-            psi[i, j] = 0.0
-        psi[i, i] = 1.0
+            work[_W_AH + 4 * i + j] = a[i, j] * h
+            work[_W_PSI + 4 * i + j] = 0.0
+        work[_W_PSI + 4 * i + i] = 1.0
     # Horner: Psi = I + Ah/2 (I + Ah/3 (... (I + Ah/(N+1))))
     for k in range(_TAYLOR_ORDER, 0, -1):
         c = 1.0 / (k + 1.0)
@@ -96,43 +103,42 @@ def _zoh_sized(
             for j in range(n):
                 acc = 0.0
                 for r in range(n):
-                    acc += ah[i, r] * psi[r, j]
-                tmp[i, j] = c * acc
+                    acc += work[_W_AH + 4 * i + r] * work[_W_PSI + 4 * r + j]
+                work[_W_TMP + 4 * i + j] = c * acc
         for i in range(n):
             for j in range(n):
-                psi[i, j] = tmp[i, j]
-            psi[i, i] += 1.0
+                work[_W_PSI + 4 * i + j] = work[_W_TMP + 4 * i + j]
+            work[_W_PSI + 4 * i + i] += 1.0
     for i in range(n):
         for j in range(n):
             acc = 0.0
             for r in range(n):
-                acc += ah[i, r] * psi[r, j]
-            phi[i, j] = acc
-        phi[i, i] += 1.0
+                acc += work[_W_AH + 4 * i + r] * work[_W_PSI + 4 * r + j]
+            work[_W_PHI + 4 * i + j] = acc
+        work[_W_PHI + 4 * i + i] += 1.0
         for j in range(m):
             acc = 0.0
             for r in range(n):
-                acc += psi[i, r] * g[r, j]
-            gam[i, j] = acc * h
-    gtmp = work[48:64].reshape((4, 4))
+                acc += work[_W_PSI + 4 * i + r] * g[r, j]
+            work[_W_GAM + 4 * i + j] = acc * h
     for _ in range(s):
         for i in range(n):
             for j in range(m):
-                acc = gam[i, j]
+                acc = work[_W_GAM + 4 * i + j]
                 for r in range(n):
-                    acc += phi[i, r] * gam[r, j]
-                gtmp[i, j] = acc
+                    acc += work[_W_PHI + 4 * i + r] * work[_W_GAM + 4 * r + j]
+                work[_W_GTMP + 4 * i + j] = acc
         for i in range(n):
             for j in range(n):
                 acc = 0.0
                 for r in range(n):
-                    acc += phi[i, r] * phi[r, j]
-                tmp[i, j] = acc
+                    acc += work[_W_PHI + 4 * i + r] * work[_W_PHI + 4 * r + j]
+                work[_W_TMP + 4 * i + j] = acc
         for i in range(n):
             for j in range(n):
-                phi[i, j] = tmp[i, j]
+                work[_W_PHI + 4 * i + j] = work[_W_TMP + 4 * i + j]
             for j in range(m):
-                gam[i, j] = gtmp[i, j]
+                work[_W_GAM + 4 * i + j] = work[_W_GTMP + 4 * i + j]
 
 
 @njit(cache=True)
@@ -202,31 +208,27 @@ def _predict_sized(
     n: int,
     m: int,
 ) -> None:
-    phi = work[64:80].reshape((4, 4))
-    gam = work[80:96].reshape((4, 4))
-    tmp = work[96:112].reshape((4, 4))
-    xn = work[112:116]
-    _zoh_sized(a, g, dt, phi, gam, work, n, m)
+    _zoh_sized(a, g, dt, work, n, m)
     for i in range(n):
         acc = 0.0
         for j in range(n):
-            acc += phi[i, j] * xhat[j]
+            acc += work[_W_PHI + 4 * i + j] * xhat[j]
         for j in range(m):
-            acc += gam[i, j] * inputs[j]
-        xn[i] = acc
+            acc += work[_W_GAM + 4 * i + j] * inputs[j]
+        work[_W_XN + i] = acc
     for i in range(n):
-        xhat[i] = xn[i]
+        xhat[i] = work[_W_XN + i]
     for i in range(n):
         for j in range(n):
             acc = 0.0
             for r in range(n):
-                acc += phi[i, r] * cov[r, j]
-            tmp[i, j] = acc
+                acc += work[_W_PHI + 4 * i + r] * cov[r, j]
+            work[_W_PTMP + 4 * i + j] = acc
     for i in range(n):
         for j in range(i, n):
             acc = 0.0
             for r in range(n):
-                acc += tmp[i, r] * phi[j, r]
+                acc += work[_W_PTMP + 4 * i + r] * work[_W_PHI + 4 * j + r]
             cov[i, j] = acc
             cov[j, i] = acc
         cov[i, i] += q[i]
@@ -248,52 +250,51 @@ def kf_update(
 def _update_sized(
     xhat: np.ndarray, cov: np.ndarray, y: np.ndarray, hm: np.ndarray, r: np.ndarray, work: np.ndarray, n: int
 ) -> None:
-    ph = work[64:72].reshape((4, 2))  # P H^T
-    kg = work[72:80].reshape((4, 2))  # gain
-    ikh = work[80:96].reshape((4, 4))
-    tmp = work[96:112].reshape((4, 4))
+    # Flat scratch, as in _zoh_sized: P H^T and the gain K (stride 2), I - K H, a product.
     for i in range(n):
         for j in range(2):
             acc = 0.0
             for c in range(n):
                 acc += cov[i, c] * hm[j, c]
-            ph[i, j] = acc
+            work[_W_PH + 2 * i + j] = acc
     s00 = r[0]
     s01 = 0.0
     s11 = r[1]
     for c in range(n):
-        s00 += hm[0, c] * ph[c, 0]
-        s01 += hm[0, c] * ph[c, 1]
-        s11 += hm[1, c] * ph[c, 1]
+        s00 += hm[0, c] * work[_W_PH + 2 * c + 0]
+        s01 += hm[0, c] * work[_W_PH + 2 * c + 1]
+        s11 += hm[1, c] * work[_W_PH + 2 * c + 1]
     det = s00 * s11 - s01 * s01
     i00 = s11 / det
     i01 = -s01 / det
     i11 = s00 / det
     for i in range(n):
-        kg[i, 0] = ph[i, 0] * i00 + ph[i, 1] * i01
-        kg[i, 1] = ph[i, 0] * i01 + ph[i, 1] * i11
+        work[_W_KG + 2 * i + 0] = work[_W_PH + 2 * i + 0] * i00 + work[_W_PH + 2 * i + 1] * i01
+        work[_W_KG + 2 * i + 1] = work[_W_PH + 2 * i + 0] * i01 + work[_W_PH + 2 * i + 1] * i11
     e0 = y[0]
     e1 = y[1]
     for c in range(n):
         e0 -= hm[0, c] * xhat[c]
         e1 -= hm[1, c] * xhat[c]
     for i in range(n):
-        xhat[i] += kg[i, 0] * e0 + kg[i, 1] * e1
+        xhat[i] += work[_W_KG + 2 * i + 0] * e0 + work[_W_KG + 2 * i + 1] * e1
     for i in range(n):
         for j in range(n):
-            ikh[i, j] = -(kg[i, 0] * hm[0, j] + kg[i, 1] * hm[1, j])
-        ikh[i, i] += 1.0
+            work[_W_IKH + 4 * i + j] = -(work[_W_KG + 2 * i + 0] * hm[0, j] + work[_W_KG + 2 * i + 1] * hm[1, j])
+        work[_W_IKH + 4 * i + i] += 1.0
     for i in range(n):
         for j in range(n):
             acc = 0.0
             for c in range(n):
-                acc += ikh[i, c] * cov[c, j]
-            tmp[i, j] = acc
+                acc += work[_W_IKH + 4 * i + c] * cov[c, j]
+            work[_W_UTMP + 4 * i + j] = acc
     for i in range(n):
         for j in range(i, n):
-            acc = kg[i, 0] * kg[j, 0] * r[0] + kg[i, 1] * kg[j, 1] * r[1]
+            ki0 = work[_W_KG + 2 * i + 0]
+            ki1 = work[_W_KG + 2 * i + 1]
+            acc = ki0 * work[_W_KG + 2 * j + 0] * r[0] + ki1 * work[_W_KG + 2 * j + 1] * r[1]
             for c in range(n):
-                acc += tmp[i, c] * ikh[j, c]
+                acc += work[_W_UTMP + 4 * i + c] * work[_W_IKH + 4 * j + c]
             cov[i, j] = acc
             cov[j, i] = acc
 
