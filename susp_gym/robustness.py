@@ -259,7 +259,10 @@ def format_table(result: RobustnessResult, metrics: Sequence[str] = HEADLINE_MET
         cells = ""
         for m in metrics:
             s = row["relative"][m]
-            cells += f"{s['mean']:>12.3f}±{s['std']:<7.3f}{s['cvar']:>8.3f}"
+            if row["completed"] == 0:  # every episode failed: no ratio to report
+                cells += f"{'-':>12} {'':<7}{'-':>8}"
+            else:
+                cells += f"{s['mean']:>12.3f}±{s['std']:<7.3f}{s['cvar']:>8.3f}"
         lines.append(f"{name:<16}{cells}{row['failure_rate']:>7.1%}")
     ref = result.summary.get(REFERENCE)
     if ref is not None:
