@@ -140,7 +140,7 @@ def make_train_env(cfg: TrainConfig, normalize: bool, run_dir: Path | None = Non
     from stable_baselines3.common.vec_env import VecNormalize
 
     import susp_gym  # noqa: F401  (registers the env)
-    from agents.features import FeatureVecEnv
+    from agents.vec_env import FeatureVecEnv
 
     n_envs = int(cfg.n_envs or 1)
     base_seed = TRAIN_SEED_BASE + 1000 * cfg.seed

@@ -10,17 +10,15 @@ equal inputs to see it. The agents therefore see
 
 (``x_r = 0.15 m``, Table 1, so ``f[2]`` is the estimated RSD of eq. 23). The map
 is invertible and fixed, so it needs no statistics file and is applied
-identically in training and in evaluation (:class:`agents.agent.Agent`).
+identically in training (:class:`agents.vec_env.FeatureVecEnv`) and in evaluation
+(:class:`agents.agent.Agent`). This module needs neither torch nor stable-baselines3.
 VecNormalize (``"normalize": true`` in a config) can be layered on top.
 """
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 from gymnasium import spaces
-from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
 # Scales, each about the passive car's peak of that quantity on the paper road
 # (measured: |z_s| 0.11 m, |z_s'| 0.15 m/s), rounded; x_r = 0.15 m is Table 1.
@@ -42,21 +40,3 @@ def feature_space(obs_space: spaces.Box) -> spaces.Box:
     hi = np.asarray(obs_space.high, dtype=np.float64)
     bound = np.array([hi[0], hi[1], hi[0] + hi[2], hi[1] + hi[3]]) / FEATURE_SCALE
     return spaces.Box(-bound.astype(np.float32), bound.astype(np.float32), dtype=np.float32)
-
-
-class FeatureVecEnv(VecEnvWrapper):
-    """VecEnv wrapper applying :func:`features` (works on DummyVecEnv and the native batched env)."""
-
-    def __init__(self, venv: VecEnv) -> None:
-        super().__init__(venv, observation_space=feature_space(venv.observation_space))
-
-    def reset(self) -> np.ndarray:
-        return features(self.venv.reset())
-
-    def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
-        obs, rewards, dones, infos = self.venv.step_wait()
-        for info in infos:
-            # SB3 bootstraps truncated episodes from this observation: map it too.
-            if "terminal_observation" in info:
-                info["terminal_observation"] = features(info["terminal_observation"])
-        return features(obs), rewards, dones, infos

@@ -153,7 +153,7 @@ def test_save_load_round_trip_gives_identical_deterministic_actions(tmp_path: Pa
 
     from agents import load_agent
     from agents.agent import Agent
-    from agents.features import FeatureVecEnv
+    from agents.vec_env import FeatureVecEnv
 
     venv = FeatureVecEnv(DummyVecEnv([lambda: gym.make("QuarterCarActive-v0")]))
     model = SAC("MlpPolicy", venv, seed=3, learning_starts=10, batch_size=8, policy_kwargs={"net_arch": [16]})
