@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from susp_gym.jit_cache import key_on_sources
 from susp_gym.kalman import KF_WORK_SIZE, kf_step
 from susp_gym.params import N_PARAMS, P_G, P_KT, P_MS, P_MU, P_XR
 from susp_gym.plant import integrate_period
@@ -225,3 +226,9 @@ def reset_batch(st: np.ndarray, index: np.ndarray, x0: np.ndarray, xhat0: np.nda
     """:func:`reset_kernel` for the cars ``index`` of a batch (N, S_SIZE), all from the same start."""
     for i in index:
         reset_kernel(st[i], x0, xhat0, p0)
+
+
+# A cached kernel here embeds the functions it calls from the physics modules;
+# key every cached kernel on all their sources so that an edit anywhere recompiles.
+PHYSICS_MODULES = ("susp_gym.params", "susp_gym.sensors", "susp_gym.reward", "susp_gym.plant", "susp_gym.kalman")
+key_on_sources((*PHYSICS_MODULES, __name__))
