@@ -22,6 +22,7 @@ import argparse
 import json
 import platform
 import signal
+import subprocess
 import sys
 import time
 from dataclasses import asdict, dataclass, field
@@ -263,6 +264,25 @@ def save_last(model: Any, run_dir: Path) -> None:
         venv.save(str(run_dir / "vecnormalize.pkl"))
 
 
+def git_commit() -> str | None:
+    """The repository's HEAD commit (with ``+dirty`` if train.py or agents/ differ from it), or None."""
+    root = Path(__file__).resolve().parent
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10)
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--", "train.py", "agents", "susp_gym"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    if head.returncode != 0:
+        return None
+    return head.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
+
+
 def run_name(cfg: TrainConfig) -> str:
     stamp = datetime.now(timezone.utc).strftime("%Y%m%d-%H%M%S")
     return f"{ENV_ID}__{cfg.algo}__s{cfg.seed}__{stamp}"
@@ -289,6 +309,7 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False, progress: bool 
         "python": platform.python_version(),
         "stable_baselines3": sb3.__version__,
         "torch": torch.__version__,
+        "git_commit": git_commit(),
     }
     if resume:
         model = cls.load(run_dir / "last_model.zip", env=venv, device=cfg.device, tensorboard_log=str(run_dir / "tb"))
