@@ -277,3 +277,44 @@ class TestSb3Adapter:
         action, _ = model.predict(obs, deterministic=True)
         assert action.shape == (4, 1)
         venv.close()
+
+
+class TestBatchedRollout:
+    @pytest.mark.parametrize(
+        ("controller", "kwargs"),
+        [("skyhook", {"episode_seconds": 1.0}), ("lqr", {"episode_seconds": 0.5, "process_std": (0.5, 2.0)})],
+    )
+    def test_rollout_batch_metrics_equal_rollout(self, controller, kwargs):
+        from baselines import CONTROLLERS
+        from susp_gym.evaluation import rollout, rollout_batch
+        from susp_gym.metrics import episode_metrics
+
+        seeds = [3, 4, 5]
+        env = gym.make(ENV_ID, **kwargs)
+        policy = CONTROLLERS[controller].from_env(env)
+        single = [episode_metrics(rollout(env, policy, seed=s)) for s in seeds]
+        envs = gym.make_vec(ENV_ID, num_envs=len(seeds), vectorization_mode="vector_entry_point", **kwargs)
+        batched = [episode_metrics(t) for t in rollout_batch(envs, policy, seed=seeds)]
+        for a, b in zip(single, batched, strict=True):
+            assert a.keys() == b.keys()
+            for key in a:
+                np.testing.assert_allclose(b[key], a[key], rtol=1e-9, atol=1e-12, err_msg=key)
+
+    def test_rollout_batch_records_early_ends(self):
+        from susp_gym.evaluation import rollout, rollout_batch
+        from susp_gym.metrics import episode_metrics
+
+        class FullUp:  # pushes the body up until the travel runs out
+            def predict(self, observation, state=None, episode_start=None, deterministic=True):
+                obs = np.asarray(observation)
+                return np.ones((*obs.shape[:-1], 1), dtype=np.float32), state
+
+        kwargs = {"max_force": 5000.0, "episode_seconds": 2.0}
+        env = gym.make(ENV_ID, **kwargs)
+        envs = gym.make_vec(ENV_ID, num_envs=2, vectorization_mode="vector_entry_point", **kwargs)
+        batched = rollout_batch(envs, FullUp(), seed=7)
+        for i, traj in enumerate(batched):
+            ref = rollout(env, FullUp(), seed=7 + i)
+            assert traj.failed and ref.failed
+            assert len(traj.body_acc) == len(ref.body_acc) < 200
+            assert episode_metrics(traj) == pytest.approx(episode_metrics(ref), rel=1e-9)
