@@ -24,6 +24,7 @@ evaluation path, and scored by :func:`susp_gym.metrics.episode_metrics`.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -57,15 +58,29 @@ class RobustnessResult:
         summary: ``{policy: {"failure_rate", "failures", "completed",
             "relative": {metric: {"mean", "std", "cvar", "median"}},
             "absolute": {metric: {"mean", "std"}}}}``.
+        by_road: The same statistics per road, ``{road: summary}``.
     """
 
     config: dict[str, Any]
     episodes: list[dict[str, Any]] = field(default_factory=list)
     summary: dict[str, dict[str, Any]] = field(default_factory=dict)
+    by_road: dict[str, dict[str, dict[str, Any]]] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
         """A JSON-safe dict (non-finite numbers become ``None``)."""
-        return _json_safe({"config": self.config, "summary": self.summary, "episodes": self.episodes})
+        return _json_safe(
+            {"config": self.config, "summary": self.summary, "by_road": self.by_road, "episodes": self.episodes}
+        )
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> RobustnessResult:
+        """Rebuild from :meth:`to_json` output (``None`` stays ``None``)."""
+        return cls(
+            config=dict(data["config"]),
+            episodes=list(data["episodes"]),
+            summary=dict(data["summary"]),
+            by_road=dict(data.get("by_road", {})),
+        )
 
 
 def cvar(values: np.ndarray, alpha: float = CVAR_ALPHA) -> float:
@@ -164,6 +179,7 @@ def run_suite(
     ]
     ranges = None
     used_vector = False
+    seconds = dict.fromkeys(names, 0.0)
     for j, road in enumerate(roads):
         index = list(range(j, episodes, len(roads)))
         if not index:
@@ -182,6 +198,7 @@ def run_suite(
                 else probe
             )
             for name in names:
+                t0 = time.perf_counter()
                 policy = policies[name](env)
                 if vectorized:
                     trajs = rollout_batch(env, policy, seed=[seed + i for i in chunk])
@@ -193,8 +210,11 @@ def run_suite(
                         trajs.append(rollout(env, policy, seed=seed + i))
                         if progress is not None:
                             progress(1)
+                seconds[name] += time.perf_counter() - t0
                 for i, traj in zip(chunk, trajs, strict=True):
-                    m = episode_metrics(traj)
+                    # A diverged episode records values up to 1e300: its RMS overflows to inf, as it should.
+                    with np.errstate(over="ignore", invalid="ignore"):
+                        m = episode_metrics(traj)
                     rec = records[i]
                     rec[name] = {k: m[k] for k in SUITE_METRICS}
                     rec[name]["failed"] = bool(m["failed"])
@@ -218,8 +238,12 @@ def run_suite(
         "cvar_alpha": CVAR_ALPHA,
         "reference": REFERENCE,
         "policies": names,
+        "policy_seconds": {n: round(t, 2) for n, t in seconds.items()},
     }
-    return RobustnessResult(config=config, episodes=records, summary=summarize(records, names))
+    by_road = {}
+    for label in dict.fromkeys(rec["road"] for rec in records):
+        by_road[label] = summarize([rec for rec in records if rec["road"] == label], names)
+    return RobustnessResult(config=config, episodes=records, summary=summarize(records, names), by_road=by_road)
 
 
 def _road_label(road: Any) -> str:
@@ -244,30 +268,46 @@ def _json_safe(obj: Any) -> Any:
     return obj
 
 
+def _rows(summary: Mapping[str, Mapping[str, Any]], metrics: Sequence[str]) -> list[str]:
+    lines = []
+    for name, row in summary.items():
+        cells = ""
+        for m in metrics:
+            s = row["relative"][m]
+            if not row["completed"] or s["mean"] is None:  # every episode failed: no ratio to report
+                cells += f"{'-':>12} {'':<7}{'-':>8}"
+            else:
+                cells += f"{s['mean']:>12.3f}±{s['std']:<7.3f}{s['cvar']:>8.3f}"
+        lines.append(f"{name:<16}{cells}{row['failure_rate']:>7.1%}")
+    return lines
+
+
 def format_table(result: RobustnessResult, metrics: Sequence[str] = HEADLINE_METRICS) -> str:
-    """The suite's table: per policy and metric, ratio to passive ``mean±std`` and CVaR 5 %, and the failure rate."""
+    """The suite's table: per policy and metric, ratio to passive ``mean±std`` and CVaR 5 %, and the failure rate.
+
+    All episodes first, then one block per road.
+    """
     cfg = result.config
     head = f"{'policy':<16}" + "".join(f"{m + ' mean±std':>20}{'CVaR5%':>8}" for m in metrics) + f"{'fail':>7}"
     lines = [
         f"robustness: {cfg['episodes']} episodes, seed {cfg['seed']}, roads {cfg['roads']}, "
         f"randomize {cfg['randomize']}",
-        "ratios to passive on the same parameter draw, road and noise (1 = passive, lower is better)",
+        "ratios to passive on the same parameter draw, road and noise (1 = passive, lower is better);",
+        "CVaR5% = mean of the worst 5 % of episodes; ratios over episodes both completed",
+        "",
+        f"all roads ({cfg['episodes']} episodes)",
         head,
         "-" * len(head),
+        *_rows(result.summary, metrics),
     ]
-    for name, row in result.summary.items():
-        cells = ""
-        for m in metrics:
-            s = row["relative"][m]
-            if row["completed"] == 0:  # every episode failed: no ratio to report
-                cells += f"{'-':>12} {'':<7}{'-':>8}"
-            else:
-                cells += f"{s['mean']:>12.3f}±{s['std']:<7.3f}{s['cvar']:>8.3f}"
-        lines.append(f"{name:<16}{cells}{row['failure_rate']:>7.1%}")
     ref = result.summary.get(REFERENCE)
     if ref is not None:
         absolute = ", ".join(f"{m} {ref['absolute'][m]['mean']:.4g}±{ref['absolute'][m]['std']:.2g}" for m in metrics)
         lines.append(f"passive, absolute: {absolute}")
+    if len(result.by_road) > 1:
+        for road, summary in result.by_road.items():
+            n = sum(1 for ep in result.episodes if ep["road"] == road)
+            lines += ["", f"road {road} ({n} episodes)", head, "-" * len(head), *_rows(summary, metrics)]
     return "\n".join(lines)
 
 
@@ -346,5 +386,6 @@ def run_cli(
     print(format_table(result))
     json_path, png = write(result, out_dir)
     print(f"\n{episodes} episodes x {len(names)} policies in {result.config['wall_seconds']} s")
+    print("seconds per policy: " + ", ".join(f"{n} {t:.1f}" for n, t in result.config["policy_seconds"].items()))
     print(f"wrote {json_path} and {png}")
     return result

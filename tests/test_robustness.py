@@ -140,13 +140,15 @@ def test_cvar_is_the_mean_of_the_worst_tail() -> None:
 def test_small_suite_writes_complete_output(tmp_path) -> None:
     import json
 
-    from susp_gym.robustness import DEFAULT_ROADS, SUITE_METRICS, format_table, run_suite, write
+    from susp_gym.robustness import DEFAULT_ROADS, SUITE_METRICS, RobustnessResult, format_table, run_suite, write
 
     kwargs = {"episode_seconds": 2.0}
     res = run_suite(_suite_policies(), episodes=4, seed=11, roads=("paper",), env_kwargs=kwargs)
     json_path, png = write(res, tmp_path)
     data = json.loads(json_path.read_text())
-    assert set(data) == {"config", "summary", "episodes"}
+    assert set(data) == {"config", "summary", "by_road", "episodes"}
+    assert list(data["by_road"]) == ["paper"] and data["by_road"]["paper"] == data["summary"]
+    assert set(data["config"]["policy_seconds"]) == set(_suite_policies())
     assert data["config"]["episodes"] == 4 and len(data["episodes"]) == 4
     assert [ep["seed"] for ep in data["episodes"]] == [11, 12, 13, 14]
     assert set(data["summary"]) == set(_suite_policies())
@@ -172,6 +174,7 @@ def test_small_suite_writes_complete_output(tmp_path) -> None:
     assert png.stat().st_size > 10_000
     table = format_table(res)
     assert "skyhook_like" in table and "CVaR5%" in table
+    assert format_table(RobustnessResult.from_json(data)) == table  # the JSON holds the whole table
     # Seeded: the same call gives the same numbers.
     again = run_suite(_suite_policies(), episodes=4, seed=11, roads=("paper",), env_kwargs=kwargs)
     assert again.to_json()["episodes"] == data["episodes"]
