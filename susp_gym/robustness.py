@@ -319,23 +319,45 @@ def plot(result: RobustnessResult, path: str | Path, metrics: Sequence[str] = HE
     import matplotlib.pyplot as plt
 
     names = [n for n in result.config["policies"] if n != REFERENCE]
-    fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics), 3.8), squeeze=False)
+    roads = list(dict.fromkeys(ep["road"] for ep in result.episodes))
+    width = 0.8 / len(roads)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    fig, axes = plt.subplots(1, len(metrics), figsize=(4.6 * len(metrics), 4.0), squeeze=False)
     for ax, m in zip(axes[0], metrics, strict=True):
-        data = []
-        for name in names:
-            vals = []
-            for ep in result.episodes:
-                if ep[name]["failed"] or ep[REFERENCE]["failed"] or not ep[REFERENCE][m]:
-                    continue
-                vals.append(ep[name][m] / ep[REFERENCE][m])
-            data.append(vals if vals else [np.nan])
-        ax.boxplot(data, whis=(5, 95), showfliers=True, flierprops={"markersize": 2})
+        # One box per policy and road: the roads differ too much to share a box.
+        for r, road in enumerate(roads):
+            data = []
+            for name in names:
+                vals = [
+                    ep[name][m] / ep[REFERENCE][m]
+                    for ep in result.episodes
+                    if ep["road"] == road
+                    and not ep[name]["failed"]
+                    and not ep[REFERENCE]["failed"]
+                    and ep[REFERENCE][m]
+                ]
+                data.append(vals if vals else [np.nan])
+            pos = np.arange(1, len(names) + 1) + (r - (len(roads) - 1) / 2) * width
+            box = ax.boxplot(
+                data,
+                positions=pos,
+                widths=0.9 * width,
+                whis=(5, 95),
+                patch_artist=True,
+                flierprops={"markersize": 1.5},
+                medianprops={"color": "k"},
+            )
+            for patch in box["boxes"]:
+                patch.set_facecolor(colors[r % len(colors)])
+                patch.set_alpha(0.6)
+            ax.plot([], [], "s", color=colors[r % len(colors)], alpha=0.6, label=road)
         # A box hides how many episodes it lost: the failure rate goes under the name.
         labels = [f"{n}\nfail {result.summary[n]['failure_rate']:.0%}" for n in names]
         ax.set_xticks(range(1, len(names) + 1), labels, rotation=30, ha="right", fontsize=8)
         ax.axhline(1.0, color="0.4", lw=0.8, ls="--")
         ax.set_title(f"{m} / passive")
         ax.grid(axis="y", alpha=0.3)
+    axes[0][0].legend(fontsize=8, loc="best")
     fig.suptitle(
         f"Robustness: {result.config['episodes']} episodes, roads {', '.join(result.config['roads'])} "
         "(whiskers 5-95 %)",
