@@ -57,7 +57,8 @@ class RobustnessResult:
             deviation from nominal), and per policy its metrics and ``failed``.
         summary: ``{policy: {"failure_rate", "failures", "completed",
             "relative": {metric: {"mean", "std", "cvar", "median"}},
-            "absolute": {metric: {"mean", "std"}}}}``.
+            "absolute": {metric: {"mean", "std"}},
+            "sensitivity": {metric: {parameter: correlation of the ratio with its deviation}}}}``.
         by_road: The same statistics per road, ``{road: summary}``.
     """
 
@@ -104,6 +105,18 @@ def _stats(values: np.ndarray) -> dict[str, float]:
     }
 
 
+def _sensitivity(episodes: Sequence[Mapping[str, Any]], ratio: np.ndarray) -> dict[str, float]:
+    """Pearson correlation of the ratio with each drawn parameter's deviation (randomised ones only)."""
+    out: dict[str, float] = {}
+    if len(episodes) < 3 or "params" not in episodes[0] or not np.all(np.isfinite(ratio)) or np.std(ratio) == 0:
+        return out
+    for name in episodes[0]["params"]:
+        dev = np.array([float(ep["params"][name]) for ep in episodes])
+        if np.std(dev) > 0:
+            out[name] = float(np.corrcoef(dev, ratio)[0, 1])
+    return out
+
+
 def summarize(
     episodes: Sequence[Mapping[str, Any]], policies: Sequence[str], metrics: Sequence[str] = SUITE_METRICS
 ) -> dict[str, dict[str, Any]]:
@@ -119,6 +132,7 @@ def summarize(
             "completed": int(both.sum()),
             "relative": {},
             "absolute": {},
+            "sensitivity": {},
         }
         for m in metrics:
             val = np.array([float(ep[name][m]) for ep in episodes])
@@ -126,6 +140,7 @@ def summarize(
             with np.errstate(divide="ignore", invalid="ignore"):
                 ratio = val[both] / ref[both]
             row["relative"][m] = _stats(ratio[np.isfinite(ratio)])
+            row["sensitivity"][m] = _sensitivity([ep for ep, ok in zip(episodes, both, strict=True) if ok], ratio)
             done = val[~failed]
             row["absolute"][m] = {
                 "mean": float(np.mean(done)) if done.size else float("nan"),

@@ -153,7 +153,7 @@ def test_small_suite_writes_complete_output(tmp_path) -> None:
     assert [ep["seed"] for ep in data["episodes"]] == [11, 12, 13, 14]
     assert set(data["summary"]) == set(_suite_policies())
     for name, row in data["summary"].items():
-        assert set(row) == {"failure_rate", "failures", "completed", "relative", "absolute"}
+        assert set(row) == {"failure_rate", "failures", "completed", "relative", "absolute", "sensitivity"}
         assert set(row["relative"]) == set(SUITE_METRICS)
         for m in SUITE_METRICS:
             assert set(row["relative"][m]) == {"mean", "std", "cvar", "median"}, name
@@ -164,6 +164,8 @@ def test_small_suite_writes_complete_output(tmp_path) -> None:
     # Body-velocity feedback lowers the body acceleration on every draw.
     assert data["summary"]["skyhook_like"]["relative"]["rms_acc"]["cvar"] < 1.0
     assert data["summary"]["skyhook_like"]["failure_rate"] == 0.0
+    sens = data["summary"]["skyhook_like"]["sensitivity"]["rms_acc"]
+    assert set(sens) == set(DEFAULT_RANGES) and all(-1.0 <= c <= 1.0 for c in sens.values())
     # A policy that fails every episode: failure rate 1, no ratios (null in JSON, not NaN).
     up = data["summary"]["always_up"]
     assert up["failure_rate"] == 1.0 and up["completed"] == 0
