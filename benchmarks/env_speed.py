@@ -38,6 +38,7 @@ import numba
 import numpy as np
 
 import susp_gym
+import susp_gym.core  # picks numba's threading layer before anything launches one)
 
 _FIRST_CALL = r"""
 import json, sys, time
@@ -99,13 +100,17 @@ def single_env(steps: int, rounds: int) -> dict[str, float]:
     return {"quarter_car_us": a * 1e6, "pendulum_us": b * 1e6, "ratio": a / b, "steps": steps, "rounds": rounds}
 
 
-def _vector_round(envs: Any, actions: list[np.ndarray], steps: int) -> float:
-    """Env-steps per second over ``steps`` batched steps (autoresets included)."""
+def _vector_round(envs: Any, actions: list[np.ndarray], steps: int) -> tuple[float, float]:
+    """Env-steps per second over ``steps`` batched steps (autoresets included), and CPU s per env-step."""
     n_act = len(actions)
+    c0 = time.process_time()
     t0 = time.perf_counter()
     for k in range(steps):
         envs.step(actions[k % n_act])
-    return steps * envs.num_envs / (time.perf_counter() - t0)
+    wall = time.perf_counter() - t0
+    cpu = time.process_time() - c0  # all threads of this process
+    n = steps * envs.num_envs
+    return n / wall, cpu / n
 
 
 def vector_env(num_envs: int, steps: int, rounds: int) -> dict[str, float]:
@@ -119,10 +124,12 @@ def vector_env(num_envs: int, steps: int, rounds: int) -> dict[str, float]:
     cartpole.reset(seed=0)
     _vector_round(ours, our_actions, 20)
     _vector_round(cartpole, cp_actions, 20)
-    r_ours, r_cp = [], []
+    r_ours, r_cp, cpu_ours = [], [], []
     for _ in range(rounds):
-        r_ours.append(_vector_round(ours, our_actions, steps))
-        r_cp.append(_vector_round(cartpole, cp_actions, steps))
+        rate, cpu = _vector_round(ours, our_actions, steps)
+        r_ours.append(rate)
+        cpu_ours.append(cpu)
+        r_cp.append(_vector_round(cartpole, cp_actions, steps)[0])
     a, b = statistics.median(r_ours), statistics.median(r_cp)
     return {
         "num_envs": num_envs,
@@ -132,6 +139,7 @@ def vector_env(num_envs: int, steps: int, rounds: int) -> dict[str, float]:
         "steps_per_round": steps,
         "rounds": rounds,
         "best_quarter_car_steps_per_s": max(r_ours),
+        "quarter_car_cpu_us_per_step": statistics.median(cpu_ours) * 1e6,
     }
 
 
@@ -151,6 +159,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "machine": {
             "cpus": os.cpu_count(),
             "numba_threads": numba.get_num_threads(),
+            "threading_layer": numba.config.THREADING_LAYER,
             "numba": numba.__version__,
             "gymnasium": gym.__version__,
             "load_average_before": os.getloadavg()[0],
@@ -164,7 +173,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
     m, s, v = results["machine"], results["single"], results["vector"]
     print(
-        f"machine: {m['cpus']} CPUs, numba {m['numba']} with {m['numba_threads']} threads, gymnasium {m['gymnasium']}, "
+        f"machine: {m['cpus']} CPUs, numba {m['numba']} with {m['numba_threads']} threads ({m['threading_layer']}), "
+        f"gymnasium {m['gymnasium']}, "
         f"load average {m['load_average_before']:.1f} -> {m['load_average_after']:.1f}"
     )
     if "first_call" in results:
@@ -180,7 +190,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     print(
         f"batched env, N = {v['num_envs']}: QuarterCarActive-v0 {v['quarter_car_steps_per_s']:,.0f} steps/s, "
         f"CartPoleVectorEnv {v['cartpole_steps_per_s']:,.0f} steps/s, ratio {v['ratio']:.3f} "
-        f"(target >= 1,000,000 steps/s; best round {v['best_quarter_car_steps_per_s']:,.0f})"
+        f"(target >= 1,000,000 steps/s; best round {v['best_quarter_car_steps_per_s']:,.0f}); "
+        f"CPU time {v['quarter_car_cpu_us_per_step']:.2f} us per env-step over all threads"
     )
     if args.json:
         with open(args.json, "w") as fh:

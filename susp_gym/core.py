@@ -16,6 +16,9 @@ another (layout ``C_*``), which keeps the kernel's call cheap.
 
 from __future__ import annotations
 
+import os
+
+import numba
 import numpy as np
 from numba import njit, prange
 
@@ -25,6 +28,14 @@ from susp_gym.params import N_PARAMS, P_G, P_KT, P_MS, P_MU, P_XR
 from susp_gym.plant import integrate_period
 from susp_gym.reward import reward
 from susp_gym.sensors import H_MATRIX, measure
+
+# numba's threading layer for step_batch, unless the user chose one (NUMBA_THREADING_LAYER):
+# numba's own "workqueue". With GNU OpenMP (numba's first choice here) the batched
+# step ran 2-4x slower on a shared 2-core machine, its idle workers spinning against
+# the main thread (docs/PERFORMANCE.md), and OpenMP is not fork-safe (AsyncVectorEnv
+# forks). workqueue must not run parallel kernels from two Python threads at once.
+if numba.config.THREADING_LAYER == "default" and "NUMBA_THREADING_LAYER" not in os.environ:
+    numba.config.THREADING_LAYER = "workqueue"
 
 # Per-car state vector.
 S_X = 0  # true state x (4)
