@@ -142,7 +142,6 @@ class QuarterCarVectorEnv(VectorEnv):
         self._true_params: list[QuarterCarParams] = [cfg.params] * n
         self._rngs: list[np.random.Generator] | None = None
         self._prev_done = np.zeros(n, dtype=bool)
-        self._all = np.ones(n, dtype=bool)
 
     @property
     def nominal_params(self) -> QuarterCarParams:
@@ -189,11 +188,11 @@ class QuarterCarVectorEnv(VectorEnv):
         obs = self._st[:, core.S_XHAT : core.S_XHAT + 4].astype(np.float32)
         info = {
             "state": self._st[:, core.S_X : core.S_X + 4].copy(),
-            "_state": self._all.copy(),
+            "_state": np.ones(n, dtype=bool),
             "road": self._roads[self._road_index, 0].copy(),
-            "_road": self._all.copy(),
+            "_road": np.ones(n, dtype=bool),
             "params": self._params_array(index),
-            "_params": self._all.copy(),
+            "_params": np.ones(n, dtype=bool),
         }
         return obs, info
 
@@ -289,11 +288,12 @@ class QuarterCarVectorEnv(VectorEnv):
         if reset_index.size:
             road[reset_index] = self._roads[self._road_index[reset_index], 0]
         self._prev_done = terminated | truncated
+        every = np.ones(self.num_envs, dtype=bool)
         info: dict[str, Any] = {
             "state": state,
-            "_state": self._all,
+            "_state": every,
             "road": road,
-            "_road": self._all,
+            "_road": every,
             "body_acc": out[:, core.O_ACC],
             "force": out[:, core.O_FORCE],
             "rsd": out[:, core.O_RSD],
