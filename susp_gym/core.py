@@ -227,9 +227,44 @@ def step_batch(
         work: (N, WORK_SIZE) scratch.
     """
     for i in prange(st.shape[0]):
-        if active[i]:
-            step_kernel(st[i], cfg[i], roads[road_index[i]], noise[i, noise_j[i]], actions[i], out[i], work[i])
-            noise_j[i] += 1
+        _step_car(st, cfg, roads, road_index, noise, noise_j, actions, active, out, work, i)
+
+
+@njit(cache=True)
+def step_batch_serial(
+    st: np.ndarray,
+    cfg: np.ndarray,
+    roads: np.ndarray,
+    road_index: np.ndarray,
+    noise: np.ndarray,
+    noise_j: np.ndarray,
+    actions: np.ndarray,
+    active: np.ndarray,
+    out: np.ndarray,
+    work: np.ndarray,
+) -> None:
+    """:func:`step_batch` on one thread: faster for small batches, where starting threads costs more than it saves."""
+    for i in range(st.shape[0]):
+        _step_car(st, cfg, roads, road_index, noise, noise_j, actions, active, out, work, i)
+
+
+@njit(cache=True, inline="always")
+def _step_car(
+    st: np.ndarray,
+    cfg: np.ndarray,
+    roads: np.ndarray,
+    road_index: np.ndarray,
+    noise: np.ndarray,
+    noise_j: np.ndarray,
+    actions: np.ndarray,
+    active: np.ndarray,
+    out: np.ndarray,
+    work: np.ndarray,
+    i: int,
+) -> None:
+    if active[i]:
+        step_kernel(st[i], cfg[i], roads[road_index[i]], noise[i, noise_j[i]], actions[i], out[i], work[i])
+        noise_j[i] += 1
 
 
 @njit(cache=True)

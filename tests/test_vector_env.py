@@ -318,3 +318,20 @@ class TestBatchedRollout:
             assert traj.failed and ref.failed
             assert len(traj.body_acc) == len(ref.body_acc) < 200
             assert episode_metrics(traj) == pytest.approx(episode_metrics(ref), rel=1e-9)
+
+
+def test_parallel_and_serial_batch_kernels_agree():
+    envs = QuarterCarVectorEnv(num_envs=64)
+    envs.reset(seed=1)
+    envs.step(np.zeros((64, 1)))  # fills the noise blocks
+    fixed = (envs._cfg, envs._roads, envs._road_index, envs._noise)
+    runs = []
+    for kernel in (core.step_batch, core.step_batch_serial):
+        st, noise_j, out, work = envs._st.copy(), envs._noise_j.copy(), envs._out.copy(), envs._work.copy()
+        active = np.arange(64) % 5 != 0  # some cars left alone
+        for a in np.random.default_rng(2).uniform(-1, 1, (30, 64)):
+            kernel(st, *fixed[:3], fixed[3], noise_j, a, active, out, work)
+        runs.append((st, noise_j, out))
+    for x, y in zip(*runs, strict=True):
+        np.testing.assert_array_equal(x, y)
+    np.testing.assert_array_equal(runs[0][0][::5], envs._st[::5])  # inactive cars untouched

@@ -16,6 +16,10 @@ from susp_gym.envs.config import DEFAULT_KF_P0, EnvConfig
 from susp_gym.envs.quarter_car import NOISE_BLOCK, OBS_HIGH, draw_episode, road_is_fixed, sanitize_diverged
 from susp_gym.params import QuarterCarParams
 
+# Below this many cars one thread is faster: starting numba's threads for a
+# parallel step costs some 30-80 us (measured at N = 4, 16, 64, 256 on 2 cores).
+PARALLEL_MIN_ENVS = 128
+
 
 class QuarterCarVectorEnv(VectorEnv):
     """
@@ -244,7 +248,8 @@ class QuarterCarVectorEnv(VectorEnv):
                 for i in refill:
                     self._noise[i] = self._rngs[i].standard_normal((NOISE_BLOCK, core.N_NOISE))
             self._noise_j[refill] = 0
-        core.step_batch(
+        step = core.step_batch if self.num_envs >= PARALLEL_MIN_ENVS else core.step_batch_serial
+        step(
             self._st,
             self._cfg,
             self._roads,
