@@ -207,6 +207,12 @@ class QuarterCarActiveEnv(gym.Env):
 
     An unknown or invalid argument raises ``ValueError`` naming it.
 
+    Many cars at once: ``gym.make_vec("QuarterCarActive-v0", num_envs=N,
+    vectorization_mode="vector_entry_point")`` returns the native batched env
+    (:class:`~susp_gym.envs.quarter_car_vector.QuarterCarVectorEnv`, same kernel,
+    car ``i`` equal to this env seeded ``seed + i``); for stable-baselines3,
+    :func:`susp_gym.sb3.make_sb3_vec_env`. Speeds: ``docs/PERFORMANCE.md``.
+
     ## Version History
 
     * v0: Initial version.
