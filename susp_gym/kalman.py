@@ -334,8 +334,10 @@ def kf_step(
     fill_model(xhat, p, a, g)
     inputs[0] = u_prev
     inputs[1] = zr_prev
-    kf_predict(xhat, cov, a, g, inputs, dt, q, work)
-    kf_update(xhat, cov, y, hm, r, work)
+    # The sizes are fixed here (A 4x4, G 4x2, H 2x4): call the constant-size
+    # kernels directly, so that only one variant of each is compiled.
+    _predict_sized(xhat, cov, a, g, inputs, dt, q, work, 4, 2)
+    _update_sized(xhat, cov, y, hm, r, work, 4)
 
 
 KF_WORK_SIZE = 160
