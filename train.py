@@ -134,7 +134,7 @@ def config_from_args(args: argparse.Namespace, argv: list[str]) -> TrainConfig:
     )
 
 
-def make_train_env(cfg: TrainConfig, normalize: bool, run_dir: Path | None = None) -> Any:
+def make_train_env(cfg: TrainConfig, normalize: bool, run_dir: Path | None = None, feature_set: str = "full") -> Any:
     """The training VecEnv: the native batched env when available, else DummyVecEnv; then features."""
     import gymnasium as gym
     from stable_baselines3.common.env_util import make_vec_env
@@ -154,7 +154,7 @@ def make_train_env(cfg: TrainConfig, normalize: bool, run_dir: Path | None = Non
         venv = make_sb3_vec_env(n_envs, seed=base_seed, **cfg.env_kwargs)
     else:
         venv = make_vec_env(lambda: gym.make(ENV_ID, **cfg.env_kwargs), n_envs=n_envs, seed=base_seed)
-    venv = FeatureVecEnv(venv)
+    venv = FeatureVecEnv(venv, feature_set)
     if normalize:
         stats = run_dir / "vecnormalize.pkl" if run_dir is not None else None
         if stats is not None and stats.is_file():
@@ -206,7 +206,12 @@ def make_callbacks(cfg: TrainConfig, run_dir: Path, progress: bool) -> list[Any]
         def evaluate(self) -> dict[str, Any]:
             venv = self.model.get_env()
             vn = venv if isinstance(venv, VecNormalize) else None
-            agent = Agent(self.model, obs_rms=vn.obs_rms if vn else None, clip_obs=vn.clip_obs if vn else 10.0)
+            agent = Agent(
+                self.model,
+                obs_rms=vn.obs_rms if vn else None,
+                clip_obs=vn.clip_obs if vn else 10.0,
+                feature_set=str(cfg.hyperparams.get("features", "full")),
+            )
             rows = [
                 episode_metrics(rollout(self.env, agent, seed=EVAL_SEED_BASE + i)) for i in range(cfg.eval_episodes)
             ]
@@ -298,7 +303,8 @@ def train(cfg: TrainConfig, run_dir: Path, resume: bool = False, progress: bool 
     torch.set_num_threads(cfg.torch_threads)
     run_dir.mkdir(parents=True, exist_ok=True)
     train_opts, kwargs = split_hyperparams(cfg.hyperparams)
-    venv = make_train_env(cfg, bool(train_opts["normalize"]), run_dir if resume else None)
+    feature_set = str(train_opts["features"])
+    venv = make_train_env(cfg, bool(train_opts["normalize"]), run_dir if resume else None, feature_set)
     cls = algo_class(cfg.algo)
     record_path = run_dir / "config.json"
     record: dict[str, Any] = json.loads(record_path.read_text()) if resume else {}

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from agents.algos import ALGOS, algo_class
-from agents.features import features
+from agents.features import DEFAULT_FEATURES, feature_matrix, features
 
 TRAINED_DIR = Path(__file__).resolve().parent / "trained"
 CONFIG_NAME = "config.json"  # written by train.py in the run directory
@@ -31,11 +31,20 @@ class Agent:
         clip_obs: VecNormalize's clipping of normalised observations.
         epsilon: VecNormalize's epsilon.
         name: Label in tables.
+        feature_set: The observation map the model was trained on (see :mod:`agents.features`).
     """
 
     def __init__(
-        self, model: Any, obs_rms: Any = None, clip_obs: float = 10.0, epsilon: float = 1e-8, name: str = "agent"
+        self,
+        model: Any,
+        obs_rms: Any = None,
+        clip_obs: float = 10.0,
+        epsilon: float = 1e-8,
+        name: str = "agent",
+        feature_set: str = DEFAULT_FEATURES,
     ) -> None:
+        feature_matrix(feature_set)  # validates the name
+        self.feature_set = feature_set
         self.model = model
         self.obs_rms = obs_rms
         self.clip_obs = float(clip_obs)
@@ -44,7 +53,7 @@ class Agent:
 
     def transform(self, observation: np.ndarray) -> np.ndarray:
         """Raw observation(s) to what the network sees: features, then normalisation if any."""
-        f = features(observation)
+        f = features(observation, self.feature_set)
         if self.obs_rms is not None:
             f = np.clip(
                 (f - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon), -self.clip_obs, self.clip_obs
@@ -129,4 +138,6 @@ def load_agent(name_or_path: str | Path, env: Any = None, device: str = "cpu") -
                 vn = pickle.load(fh)
             obs_rms, clip_obs, eps = vn.obs_rms, vn.clip_obs, vn.epsilon
             break
-    return Agent(model, obs_rms=obs_rms, clip_obs=clip_obs, epsilon=eps, name=meta.get("name", path.stem))
+    feature_set = (meta.get("hyperparams") or {}).get("features", DEFAULT_FEATURES)
+    name = meta.get("name", path.stem)
+    return Agent(model, obs_rms=obs_rms, clip_obs=clip_obs, epsilon=eps, name=name, feature_set=feature_set)

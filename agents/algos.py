@@ -17,7 +17,7 @@ CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 ALGOS: tuple[str, ...] = ("sac", "td3", "ppo", "a2c", "ddpg", "tqc")
 OFF_POLICY: tuple[str, ...] = ("sac", "td3", "ddpg", "tqc")
 # Options read by train.py, not passed to the model constructor.
-TRAIN_KEYS: dict[str, Any] = {"n_envs": 1, "normalize": False, "action_noise_std": 0.0}
+TRAIN_KEYS: dict[str, Any] = {"n_envs": 1, "normalize": False, "action_noise_std": 0.0, "features": "full"}
 ACTIVATIONS = ("relu", "tanh", "elu", "leaky_relu")
 
 

@@ -13,6 +13,12 @@ is invertible and fixed, so it needs no statistics file and is applied
 identically in training (:class:`agents.vec_env.FeatureVecEnv`) and in evaluation
 (:class:`agents.agent.Agent`). This module needs neither torch nor stable-baselines3.
 VecNormalize (``"normalize": true`` in a config) can be layered on top.
+
+A config's ``"features"`` picks the map: ``"full"`` (above, the default) or
+``"relative"``, ``[z_s' / 0.2 m/s, (z_s - z_u) / x_r, (z_s' - z_u') / 0.5 m/s]``,
+which leaves out the absolute body position: with the two relative sensors it is
+seen only through the filter's known road (DOMAIN.md section 2), and a policy
+that feeds it back can hold the body level over the bump until the travel runs out.
 """
 
 from __future__ import annotations
@@ -23,20 +29,38 @@ from gymnasium import spaces
 # Scales, each about the passive car's peak of that quantity on the paper road
 # (measured: |z_s| 0.11 m, |z_s'| 0.15 m/s), rounded; x_r = 0.15 m is Table 1.
 FEATURE_SCALE = np.array([0.1, 0.2, 0.15, 0.5])
-FEATURE_NAMES = ("z_s/0.1m", "z_s_dot/0.2mps", "rsd", "(z_s_dot-z_u_dot)/0.5mps")
+_Z_S = np.array([1.0, 0.0, 0.0, 0.0]) / FEATURE_SCALE[0]
+_Z_S_DOT = np.array([0.0, 1.0, 0.0, 0.0]) / FEATURE_SCALE[1]
+_RSD = np.array([1.0, 0.0, -1.0, 0.0]) / FEATURE_SCALE[2]
+_REL_VEL = np.array([0.0, 1.0, 0.0, -1.0]) / FEATURE_SCALE[3]
+# Each map is a matrix M: features = M @ x_hat.
+FEATURE_SETS: dict[str, np.ndarray] = {
+    "full": np.stack([_Z_S, _Z_S_DOT, _RSD, _REL_VEL]),
+    "relative": np.stack([_Z_S_DOT, _RSD, _REL_VEL]),
+}
+FEATURE_NAMES: dict[str, tuple[str, ...]] = {
+    "full": ("z_s/0.1m", "z_s_dot/0.2mps", "rsd", "(z_s_dot-z_u_dot)/0.5mps"),
+    "relative": ("z_s_dot/0.2mps", "rsd", "(z_s_dot-z_u_dot)/0.5mps"),
+}
+DEFAULT_FEATURES = "full"
 
 
-def features(obs: np.ndarray) -> np.ndarray:
-    """Map env observations, shape (4,) or (n, 4), to agent features of the same shape (float32)."""
+def feature_matrix(kind: str = DEFAULT_FEATURES) -> np.ndarray:
+    """The matrix of a feature set; an unknown name raises ``ValueError``."""
+    if kind not in FEATURE_SETS:
+        raise ValueError(f"features must be one of {list(FEATURE_SETS)}, got {kind!r}")
+    return FEATURE_SETS[kind]
+
+
+def features(obs: np.ndarray, kind: str = DEFAULT_FEATURES) -> np.ndarray:
+    """Map env observations, shape (4,) or (n, 4), to agent features, shape (k,) or (n, k), float32."""
     o = np.asarray(obs, dtype=np.float64)
-    if o.shape[-1] != 4:
+    if o.shape[-1] != 4 or o.ndim not in (1, 2):
         raise ValueError(f"observation must have shape (4,) or (n, 4), got {o.shape}")
-    f = np.stack([o[..., 0], o[..., 1], o[..., 0] - o[..., 2], o[..., 1] - o[..., 3]], axis=-1) / FEATURE_SCALE
-    return f.astype(np.float32)
+    return (o @ feature_matrix(kind).T).astype(np.float32)
 
 
-def feature_space(obs_space: spaces.Box) -> spaces.Box:
+def feature_space(obs_space: spaces.Box, kind: str = DEFAULT_FEATURES) -> spaces.Box:
     """Box of the features: bounds mapped from the env's observation bounds."""
-    hi = np.asarray(obs_space.high, dtype=np.float64)
-    bound = np.array([hi[0], hi[1], hi[0] + hi[2], hi[1] + hi[3]]) / FEATURE_SCALE
+    bound = np.abs(feature_matrix(kind)) @ np.asarray(obs_space.high, dtype=np.float64)
     return spaces.Box(-bound.astype(np.float32), bound.astype(np.float32), dtype=np.float32)
