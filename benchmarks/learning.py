@@ -106,9 +106,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  [{'PASS' if ok else 'FAIL'}] {text}")
     rec = training_record(model)
     if rec:
+        saved = rec.get("model_saved_at_timesteps")
         print(
             f"training: {rec.get('command', '?')}; {rec.get('timesteps_done', '?')} steps in "
             f"{rec.get('wall_time_s', '?')} s ({rec.get('steps_per_s', '?')} steps/s, {rec.get('cpu', '?')})"
+            + (f"; this model is the run's best, saved at {saved} steps" if saved is not None else "")
         )
     return 0 if all(ok for _, ok in checks) else 1
 
