@@ -50,9 +50,9 @@ env = gym.make("QuarterCarActive-v0")
 env.reset(seed=0)
 env.step(np.zeros(1, dtype=np.float32))
 t2 = time.perf_counter()
-envs = gym.make_vec("QuarterCarActive-v0", num_envs=4, vectorization_mode="vector_entry_point")
+envs = gym.make_vec("QuarterCarActive-v0", num_envs=256, vectorization_mode="vector_entry_point")  # parallel kernel
 envs.reset(seed=0)
-envs.step(np.zeros((4, 1), dtype=np.float32))
+envs.step(np.zeros((256, 1), dtype=np.float32))
 t3 = time.perf_counter()
 print(json.dumps({"import_s": t1 - t0, "single_first_step_s": t2 - t1, "vector_first_step_s": t3 - t2}))
 """
