@@ -3,11 +3,15 @@
     python evaluate.py --policy all --episodes 10 --seed 0 --out results
     python evaluate.py --policy pismc,lqr --env-kwargs '{"noise": false}'
     python evaluate.py --suite robustness --episodes 1000 --out results
+    python evaluate.py --policy all --road iso8608-C --speed 20 --episodes 5
 
 Every policy goes through :func:`susp_gym.evaluation.evaluate`: the same env, the
 same noise seeds (``seed, seed + 1, ...``), the same metrics. ``--out DIR`` writes
 ``metrics.json`` and ``metrics.csv`` (mean and standard deviation over episodes per
 policy) and the paper's Figures 2-6 as PNG (first episode of each policy).
+``--road`` and ``--speed`` choose the road (``docs/ROADS_AND_COMFORT.md``); the
+episode seed also fixes a random road's realisation, so every policy drives the
+same roads. The tables and figure titles name the road.
 """
 
 from __future__ import annotations
@@ -24,8 +28,10 @@ import gymnasium as gym
 import susp_gym  # noqa: F401  (registers the env)
 from baselines import CONTROLLERS
 from susp_gym import robustness
+from susp_gym.envs.config import EnvConfig
 from susp_gym.evaluation import EvaluationResult, Policy, evaluate
-from susp_gym.report import format_table2, format_table3, write_metrics
+from susp_gym.report import format_comfort, format_table2, format_table3, write_metrics
+from susp_gym.road import ROAD_NAMES, PaperRoad
 
 
 def policy_names() -> list[str]:
@@ -66,6 +72,18 @@ def parse_env_kwargs(text: str | None) -> dict[str, Any]:
     return value
 
 
+def apply_road_options(env_kwargs: dict[str, Any], road: str | None, speed: float | None) -> dict[str, Any]:
+    """Merge ``--road`` and ``--speed`` into the env kwargs (a clash with ``--env-kwargs`` raises ``ValueError``)."""
+    out = dict(env_kwargs)
+    for key, value in (("road", road), ("speed", speed)):
+        if value is None:
+            continue
+        if key in out:
+            raise ValueError(f"give the {key} either with --{key} or in --env-kwargs, not both")
+        out[key] = value
+    return out
+
+
 def run(
     names: list[str], env_kwargs: dict[str, Any], episodes: int, seed: int, progress: bool = True
 ) -> list[EvaluationResult]:
@@ -91,6 +109,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=1, help="noise realisations per policy (default: 1)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the first episode (default: 0)")
     parser.add_argument("--env-kwargs", default=None, help="JSON object passed to gym.make")
+    parser.add_argument(
+        "--road",
+        default=None,
+        help=f"road: one of {list(ROAD_NAMES)} or a CSV file of time (s), height (m) (default: paper)",
+    )
+    parser.add_argument("--speed", type=float, default=None, help="driving speed, m/s (default: 20)")
     parser.add_argument("--out", type=Path, default=None, help="directory for metrics.json, metrics.csv, figures")
     parser.add_argument("--no-figures", action="store_true", help="with --out, skip the PNG figures")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
@@ -110,7 +134,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.episodes < 1:
         parser.error(f"--episodes must be >= 1, got {args.episodes}")
     try:
-        env_kwargs = parse_env_kwargs(args.env_kwargs)
+        env_kwargs = apply_road_options(parse_env_kwargs(args.env_kwargs), args.road, args.speed)
+        if args.suite is None:
+            road = EnvConfig.from_kwargs(env_kwargs).road  # validates the road before any episode runs
+        elif args.road is not None:
+            raise ValueError("--road names one road; with --suite, list the roads with --roads")
         names = parse_policies(args.policy)
         for n in names:
             resolve_policy(n)
@@ -125,16 +153,20 @@ def main(argv: list[str] | None = None) -> int:
         robustness.run_cli(factories, args.episodes, args.seed, roads, env_kwargs, out, progress=not args.no_progress)
         return 0
     results = run(names, env_kwargs, args.episodes, args.seed, progress=not args.no_progress)
-    print(format_table3(results))
+    road_label = road.describe()
+    print(f"road: {road_label}; {args.episodes} episode(s), seeds {args.seed}..{args.seed + args.episodes - 1}\n")
+    print(format_table3(results, show_paper=isinstance(road, PaperRoad)))
+    print()
+    print(format_comfort(results))
     print()
     estimator = next((r for r in results if r.name == "pismc"), results[0])
-    print(format_table2(estimator))
+    print(format_table2(estimator, show_paper=isinstance(road, PaperRoad)))
     if args.out is not None:
-        written = write_metrics(results, args.out)
+        written = write_metrics(results, args.out, meta={"road": road_label})
         if not args.no_figures:
             from susp_gym.figures import save_figures
 
-            written += save_figures(results, args.out)
+            written += save_figures(results, args.out, road_label=road_label)
         print()
         for path in written:
             print(f"wrote {path}")

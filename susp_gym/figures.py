@@ -48,6 +48,7 @@ def save_figures(
     out_dir: Path,
     estimation_policy: str | None = None,
     dpi: int = 80,
+    road_label: str = "paper road",
 ) -> list[Path]:
     """Draw Figures 2-6 from the first episode of each result and save them as PNG.
 
@@ -56,6 +57,7 @@ def save_figures(
         out_dir: Directory to write into (created if missing).
         estimation_policy: Policy shown in Figure 2; ``"pismc"`` if present, else the first.
         dpi: Resolution of the PNG files.
+        road_label: The road, for the titles (``Road.describe()``).
 
     Returns:
         The paths written, in the order of :data:`FIGURE_FILES`.
@@ -86,7 +88,7 @@ def save_figures(
     for ax in axes[1]:
         ax.set_xlabel("time (s)")
     axes[0, 0].legend(fontsize=8)
-    fig.suptitle(f"Fig. 2: state estimation ({estimation_policy}, paper road)")
+    fig.suptitle(f"Fig. 2: state estimation ({estimation_policy}, {road_label})")
     paths.append(out_dir / FIGURE_FILES[0])
     fig.savefig(paths[-1], dpi=dpi)
 
@@ -113,7 +115,7 @@ def save_figures(
             ax.set_ylim(*lim)
         ax.set_xlabel("time (s)")
         ax.set_ylabel(ylabel)
-        ax.set_title(title + " (paper road)")
+        ax.set_title(f"{title} ({road_label})")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.01, 0.5))  # outside: the traces fill the axes
         paths.append(out_dir / fname)

@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from susp_gym.comfort import comfort_label
 from susp_gym.evaluation import EvaluationResult
 from susp_gym.metrics import TABLE3_KEYS
 from susp_gym.paper import PAPER_ROW_FOR_POLICY, TABLE2, TABLE3
@@ -39,18 +40,28 @@ def _cell_for(key: str, mean: float, std: float | None, width: int) -> str:
     return _cell(mean, std, width, 0 if key.endswith("force") else 4)
 
 
-def table_rows(results: Sequence[EvaluationResult]) -> list[dict[str, Any]]:
-    """One row per policy: ``{"policy": name, "paper_row": ..., key: mean, key_std: std, ...}``."""
+def table_rows(results: Sequence[EvaluationResult], meta: dict[str, Any] | None = None) -> list[dict[str, Any]]:
+    """One row per policy: ``{"policy": name, **meta, "paper_row": ..., key: mean, key_std: std, ...}``.
+
+    ``meta`` (e.g. ``{"road": "ISO 8608 class C at 20 m/s"}``) is repeated in every row.
+    """
     rows = []
     for res in results:
-        rows.append({"policy": res.name, "paper_row": PAPER_ROW_FOR_POLICY.get(res.name), **res.summary})
+        rows.append(
+            {"policy": res.name, **(meta or {}), "paper_row": PAPER_ROW_FOR_POLICY.get(res.name), **res.summary}
+        )
     return rows
 
 
-def format_table3(results: Sequence[EvaluationResult], keys: Sequence[str] = (*TABLE3_KEYS, "peak_force")) -> str:
+def format_table3(
+    results: Sequence[EvaluationResult],
+    keys: Sequence[str] = (*TABLE3_KEYS, "peak_force"),
+    show_paper: bool = True,
+) -> str:
     """Our Table 3, mean ± std over episodes, each policy followed by the paper's row where it has one.
 
     A last column gives the change in RMS body acceleration against ``passive`` when it was evaluated.
+    ``show_paper=False`` leaves the paper's rows out (they belong to the paper's road only).
     """
     spread = any(r.summary.get("episodes", 1) > 1 for r in results)
     width = 17 if spread else 11
@@ -67,7 +78,7 @@ def format_table3(results: Sequence[EvaluationResult], keys: Sequence[str] = (*T
         if passive is not None:
             row += f"  {100.0 * (s['rms_acc'] / passive - 1.0):+.1f} %"
         lines.append(row)
-        paper = PAPER_ROW_FOR_POLICY.get(res.name)
+        paper = PAPER_ROW_FOR_POLICY.get(res.name) if show_paper else None
         if paper is not None:
             cells = "".join((f"{TABLE3[paper][k]:.4f}" if k in TABLE3[paper] else "-").rjust(width) for k in keys)
             line = f"{'  paper ' + paper:<20}" + cells
@@ -87,8 +98,35 @@ def format_table3(results: Sequence[EvaluationResult], keys: Sequence[str] = (*T
     return "\n".join(lines)
 
 
-def format_table2(result: EvaluationResult) -> str:
-    """Estimation errors (peak and RMS of x - x_hat) of one policy's runs next to Table 2."""
+def format_comfort(results: Sequence[EvaluationResult]) -> str:
+    """ISO 2631-1 comfort per policy: Wk-weighted RMS body acceleration, VDV, Annex C band of the mean a_w.
+
+    A last column gives the change in weighted RMS against ``passive`` when it was evaluated.
+    """
+    spread = any(r.summary.get("episodes", 1) > 1 for r in results)
+    width = 15 if spread else 13
+    passive = next((r.summary["wk_rms_acc"] for r in results if r.name == "passive"), None)
+    head = f"{'policy':<20}" + "Wk RMS m/s²".rjust(width) + "VDV m/s^1.75".rjust(width) + "  ISO 2631-1 band"
+    if passive is not None:
+        head += " " * 9 + "Wk RMS vs passive"
+    lines = [head, "-" * len(head)]
+    for res in results:
+        s = res.summary
+        row = f"{res.name:<20}" + "".join(
+            _cell(s[k], s.get(f"{k}_std") if spread else None, width, 3) for k in ("wk_rms_acc", "vdv")
+        )
+        row += f"  {comfort_label(s['wk_rms_acc']):<24}"
+        if passive is not None:
+            row += f" {100.0 * (s['wk_rms_acc'] / passive - 1.0):+.1f} %"
+        lines.append(row)
+    return "\n".join(lines)
+
+
+def format_table2(result: EvaluationResult, show_paper: bool = True) -> str:
+    """Estimation errors (peak and RMS of x - x_hat) of one policy's runs next to Table 2.
+
+    ``show_paper=False`` leaves the paper's rows out (they belong to the paper's road only).
+    """
     spread = result.summary.get("episodes", 1) > 1
     width = 22 if spread else 12
     lines = [f"{'estimation error':<24}" + "".join(n.rjust(width) for n in STATE_KEYS)]
@@ -100,19 +138,23 @@ def format_table2(result: EvaluationResult) -> str:
             text = f"{s[key]:.3e}" + (f"±{s[f'{key}_std']:.1e}" if spread else "")
             cells.append(text.rjust(width))
         lines.append(f"{kind + ' (' + result.name + ')':<24}" + "".join(cells))
-        lines.append(f"{kind + ' (paper)':<24}" + "".join(f"{TABLE2[kind][n]:.3e}".rjust(width) for n in STATE_KEYS))
+        if show_paper:
+            paper = "".join(f"{TABLE2[kind][n]:.3e}".rjust(width) for n in STATE_KEYS)
+            lines.append(f"{kind + ' (paper)':<24}" + paper)
     return "\n".join(lines)
 
 
-def write_metrics(results: Sequence[EvaluationResult], out_dir: Path) -> list[Path]:
+def write_metrics(results: Sequence[EvaluationResult], out_dir: Path, meta: dict[str, Any] | None = None) -> list[Path]:
     """Write ``metrics.json`` (list of :func:`table_rows`) and ``metrics.csv`` (the same rows).
+
+    ``meta`` (e.g. the road) is repeated in every row.
 
     Returns:
         The paths written.
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    rows = table_rows(results)
+    rows = table_rows(results, meta)
     json_path = out_dir / "metrics.json"
     json_path.write_text(json.dumps(rows, indent=2, allow_nan=True) + "\n")
     columns: list[str] = []

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import pickle
 import warnings
@@ -12,6 +13,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 from scipy.signal import welch
 
+import evaluate
 import susp_gym  # noqa: F401  (registers the env)
 from susp_gym.envs.config import EnvConfig
 from susp_gym.params import QuarterCarParams
@@ -351,3 +353,17 @@ def test_passive_car_on_class_c_matches_linear_theory() -> None:
     acc = [env.step(np.zeros(1, dtype=np.float32))[4]["body_acc"] for _ in range(1500)]
     sim = float(np.sqrt(np.mean(np.square(acc[200:]))))  # after the 1 s fade-in and its transient
     assert sim == pytest.approx(theory, rel=0.06)
+
+
+def test_evaluate_cli_scores_on_a_named_road(tmp_path, capsys) -> None:
+    args = ["--policy", "passive", "--road", "bump", "--speed", "20", "--no-progress", "--no-figures"]
+    assert evaluate.main([*args, "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "road: bump 0.1 m x 5 m at 20 m/s" in out
+    assert "Wk RMS" in out and "paper passive" not in out  # the paper's rows belong to the paper road
+    row = json.loads((tmp_path / "metrics.json").read_text())[0]
+    assert row["road"] == "bump 0.1 m x 5 m at 20 m/s" and row["steps"] == 525
+    assert row["wk_rms_acc"] > 0 and row["vdv"] > 0 and 0 <= row["comfort_band"] <= 5
+    with pytest.raises(SystemExit):
+        evaluate.main(["--policy", "passive", "--road", "gravel", "--no-progress"])
+    assert "iso8608-C" in capsys.readouterr().err
