@@ -2,6 +2,7 @@
 
     python evaluate.py --policy all --episodes 10 --seed 0 --out results
     python evaluate.py --policy pismc,lqr --env-kwargs '{"noise": false}'
+    python evaluate.py --policy sac,ppo,runs/<run>/best_model.zip --episodes 5
     python evaluate.py --suite robustness --episodes 1000 --out results
     python evaluate.py --policy all --road iso8608-C --speed 20 --episodes 5
 
@@ -26,6 +27,7 @@ from typing import Any
 import gymnasium as gym
 
 import susp_gym  # noqa: F401  (registers the env)
+from agents import load_agent, shipped_agents
 from baselines import CONTROLLERS
 from susp_gym import robustness
 from susp_gym.envs.config import EnvConfig
@@ -35,8 +37,8 @@ from susp_gym.road import ROAD_NAMES, PaperRoad
 
 
 def policy_names() -> list[str]:
-    """Every name ``--policy`` accepts besides ``all``."""
-    return list(CONTROLLERS)
+    """Every name ``--policy`` accepts besides ``all`` and a path to a saved agent: controllers, then shipped agents."""
+    return [*CONTROLLERS, *shipped_agents()]
 
 
 def resolve_policy(name: str) -> Callable[[gym.Env], Policy]:
@@ -48,7 +50,15 @@ def resolve_policy(name: str) -> Callable[[gym.Env], Policy]:
     if name in CONTROLLERS:
         cls = CONTROLLERS[name]
         return lambda env: cls.from_env(env)
-    raise ValueError(f"unknown policy {name!r}; choose from {[*policy_names(), 'all']}")
+    # A trained agent (agents/trained/<name>.zip, or any model saved by train.py):
+    # it sees the same observations; loading needs stable-baselines3 and torch.
+    if name in shipped_agents():
+        return lambda env: load_agent(name, env)
+    if name.endswith(".zip"):
+        if not Path(name).is_file():
+            raise ValueError(f"no saved agent at {name!r}")
+        return lambda env: load_agent(name, env)
+    raise ValueError(f"unknown policy {name!r}; choose from {[*policy_names(), 'all']} or give a path to a model .zip")
 
 
 def parse_policies(text: str) -> list[str]:

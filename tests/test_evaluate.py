@@ -39,7 +39,7 @@ def test_policy_all_out_dir_writes_every_file(tmp_path, capsys):
     assert "paper pismc" in printed and "paper lqr" in printed and "paper passive" in printed
 
     rows = json.loads((out / "metrics.json").read_text())
-    assert [r["policy"] for r in rows] == list(CONTROLLERS)
+    assert [r["policy"] for r in rows] == evaluate.policy_names()  # controllers, then shipped agents
     for row in rows:
         assert row["episodes"] == 2
         for key in (*TABLE3_KEYS, "peak_force", "failure_rate"):
@@ -53,7 +53,7 @@ def test_policy_all_out_dir_writes_every_file(tmp_path, capsys):
 
     with (out / "metrics.csv").open() as f:
         table = list(csv.DictReader(f))
-    assert [r["policy"] for r in table] == list(CONTROLLERS)
+    assert [r["policy"] for r in table] == evaluate.policy_names()
     assert float(table[0]["rms_acc"]) == pytest.approx(rows[0]["rms_acc"])
 
     for fname in FIGURE_FILES:
@@ -77,7 +77,7 @@ def test_resolve_policy_and_errors():
     with pytest.raises(ValueError, match="unknown policy 'nope'"):
         evaluate.resolve_policy("nope")
     assert evaluate.parse_policies("lqr, pismc,lqr") == ["lqr", "pismc"]
-    assert evaluate.parse_policies("all") == list(CONTROLLERS)
+    assert evaluate.parse_policies("all") == evaluate.policy_names()
     with pytest.raises(SystemExit):
         evaluate.main(["--policy", "nope", "--no-progress"])
     with pytest.raises(SystemExit):

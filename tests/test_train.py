@@ -174,3 +174,18 @@ def test_evaluation_path_scores_a_freshly_trained_model(sac_run: Path) -> None:
     assert len(res.episodes) == 2
     assert res.summary["rms_acc"] > 0
     assert res.trajectory.force.shape[0] == res.summary["steps"] or res.summary["failure_rate"] > 0
+
+
+def test_evaluate_py_scores_a_freshly_trained_model_and_the_shipped_agents(sac_run: Path, capsys) -> None:
+    import evaluate
+
+    assert {"sac", "ppo"} <= set(evaluate.policy_names())
+    model = str(sac_run / "best_model.zip")
+    assert evaluate.main(["--policy", f"passive,{model}", "--episodes", "1", "--no-progress"]) == 0
+    table = capsys.readouterr().out
+    assert model in table and "passive" in table
+    with pytest.raises(ValueError, match="no saved agent"):
+        evaluate.resolve_policy(str(sac_run / "missing.zip"))
+    policy = evaluate.resolve_policy("sac")(None)
+    action, _ = policy.predict(np.zeros(4, dtype=np.float32))
+    assert action.shape == (1,) and abs(float(action[0])) <= 1
