@@ -15,6 +15,7 @@ from typing import Any, Protocol
 import gymnasium as gym
 import numpy as np
 
+from susp_gym.envs.config import EnvConfig
 from susp_gym.metrics import Trajectory, aggregate, episode_metrics
 
 
@@ -116,7 +117,11 @@ def evaluate(
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
-    env = gym.make(env_id, **(env_kwargs or {}))
+    kwargs = dict(env_kwargs or {})
+    # The registered TimeLimit is 1500 steps; a longer episode (shorter dt, longer road) needs its own.
+    if "max_episode_steps" not in kwargs:
+        kwargs["max_episode_steps"] = EnvConfig.from_kwargs(dict(kwargs)).n_steps
+    env = gym.make(env_id, **kwargs)
     policy = make_policy(env)
     rows: list[dict[str, float]] = []
     first: Trajectory | None = None

@@ -84,3 +84,11 @@ def test_resolve_policy_and_errors():
         evaluate.main(["--episodes", "0", "--no-progress"])
     with pytest.raises(SystemExit):
         evaluate.main(["--env-kwargs", "[1]", "--no-progress"])
+
+
+def test_evaluation_covers_the_whole_road_at_a_shorter_control_period():
+    from baselines import Passive
+    from susp_gym.evaluation import evaluate
+
+    res = evaluate("passive", Passive.from_env, env_kwargs={"dt": 0.005, "noise": False}, episodes=1)
+    assert res.summary["steps"] == 3000 and res.summary["duration"] == pytest.approx(15.0)
