@@ -102,8 +102,14 @@ def evaluate(
     seed: int = 0,
     env_id: str = "QuarterCarActive-v0",
     progress: Callable[[int], None] | None = None,
+    batch_size: int | None = 256,
 ) -> EvaluationResult:
     """Score a policy over ``episodes`` noise realisations with seeds ``seed, seed + 1, ...``.
+
+    Several episodes run as the cars of the batched env, ``batch_size`` at a
+    time, through :func:`rollout_batch`: car ``i`` is the single env seeded
+    ``seed + i``, so the numbers are :func:`rollout`'s (to float rounding in
+    a learned policy's batched forward pass).
 
     Args:
         name: Label of the policy in tables.
@@ -113,10 +119,14 @@ def evaluate(
         episodes: Number of episodes (noise realisations), >= 1.
         seed: Seed of the first episode.
         env_id: Registered env id.
-        progress: Called with 1 after each episode (a progress bar's ``update``).
+        progress: Called with the number of episodes finished (a progress bar's ``update``).
+        batch_size: Most cars per batched run; ``None`` runs the episodes one by one
+            in a single env (for a policy that cannot take a batch of observations).
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
+    if batch_size is not None and (isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1):
+        raise ValueError(f"batch_size must be None or an integer >= 1, got {batch_size!r}")
     kwargs = dict(env_kwargs or {})
     # The registered TimeLimit is 1500 steps; a longer episode (shorter dt, longer road) needs its own.
     if "max_episode_steps" not in kwargs:
@@ -125,13 +135,21 @@ def evaluate(
     policy = make_policy(env)
     rows: list[dict[str, float]] = []
     first: Trajectory | None = None
-    for i in range(episodes):
-        traj = rollout(env, policy, seed=seed + i)
-        rows.append(episode_metrics(traj))
-        if first is None:
-            first = traj
+    batched = batch_size is not None and episodes > 1 and gym.spec(env_id).vector_entry_point is not None
+    for start in range(0, episodes, batch_size if batched else 1):
+        if batched:
+            n = min(batch_size, episodes - start)
+            envs = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
+            trajectories = rollout_batch(envs, policy, seed=[seed + start + i for i in range(n)])
+            envs.close()
+        else:
+            trajectories = [rollout(env, policy, seed=seed + start)]
+        for traj in trajectories:
+            rows.append(episode_metrics(traj))
+            if first is None:
+                first = traj
         if progress is not None:
-            progress(1)
+            progress(len(trajectories))
     env.close()
     assert first is not None
     return EvaluationResult(name=name, episodes=rows, summary=aggregate(rows), trajectory=first)

@@ -335,3 +335,22 @@ def test_parallel_and_serial_batch_kernels_agree():
     for x, y in zip(*runs, strict=True):
         np.testing.assert_array_equal(x, y)
     np.testing.assert_array_equal(runs[0][0][::5], envs._st[::5])  # inactive cars untouched
+
+
+def test_evaluate_runs_batches_with_the_single_env_numbers():
+    from baselines import CONTROLLERS
+    from susp_gym.evaluation import evaluate
+
+    def make(env):
+        return CONTROLLERS["skyhook"].from_env(env)
+
+    kwargs = {"episode_seconds": 0.5}
+    counted = []
+    single = evaluate("skyhook", make, kwargs, episodes=3, seed=4, batch_size=None)
+    batched = evaluate("skyhook", make, kwargs, episodes=3, seed=4, batch_size=2, progress=counted.append)
+    assert counted == [2, 1]  # two batches: 2 cars, then 1
+    for a, b in zip(single.episodes, batched.episodes, strict=True):
+        assert b == pytest.approx(a, rel=1e-9, abs=1e-12)
+    np.testing.assert_allclose(batched.trajectory.body_acc, single.trajectory.body_acc, rtol=1e-12)
+    with pytest.raises(ValueError, match="batch_size"):
+        evaluate("skyhook", make, kwargs, episodes=2, batch_size=0)
