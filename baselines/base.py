@@ -17,6 +17,17 @@ import numpy as np
 from susp_gym.params import QuarterCarParams
 
 
+def road_referenced(x_rel: np.ndarray) -> np.ndarray:
+    """``[z_s - z_u, z_s', z_u - z_r, z_u']`` to ``[z_s - z_r, z_s', z_u - z_r, z_u']`` (n, 4).
+
+    The absolute state with the road as its reference (``z_r = 0``): exact on a
+    flat road, and what a controller without road knowledge can have.
+    """
+    out = np.array(x_rel, dtype=np.float64)
+    out[:, 0] = x_rel[:, 0] + x_rel[:, 2]
+    return out
+
+
 class Controller:
     """Base class: subclasses implement :meth:`force`.
 
@@ -29,10 +40,22 @@ class Controller:
     Stateful controllers (an integral term) keep their state in the ``state``
     that :meth:`predict` takes and returns, one row per environment, and reset
     a row where ``episode_start`` is true. ``state=None`` starts fresh.
+
+    Filter modes: :meth:`force` is written for the absolute state
+    ``[z_s, z_s', z_u, z_u']`` of the known-road filter. With the env's
+    road-free filter the observation is ``[z_s - z_u, z_s', z_u - z_r, z_u']``;
+    :meth:`from_env` reads the env's ``filter_mode`` and :meth:`predict` then
+    hands :meth:`force` the state seen from the road, ``[z_s - z_r, z_s',
+    z_u - z_r, z_u']`` (``z_r = 0`` in the absolute state). A law that depends
+    on relative positions only (skyhook, the ride LQR) is the same law in both
+    modes; one that uses absolute positions (PI-SMC's sliding surface) changes.
+    ``filter_modes`` says which modes a controller was designed for.
     """
 
     name: str = "controller"
     state_size: int = 0  # floats of memory per environment
+    filter_modes: tuple[str, ...] = ("known_road", "road_free")  # modes the law is designed for
+    filter_mode: str = "known_road"  # what the observations are; set by from_env
 
     def __init__(self, params: QuarterCarParams, dt: float, max_force: float) -> None:
         if not isinstance(params, QuarterCarParams):
@@ -49,7 +72,15 @@ class Controller:
     def from_env(cls, env: Any, **kwargs: Any) -> Controller:
         """Build from an env's public description: its nominal model, ``dt`` and ``max_force``."""
         base = env.unwrapped if hasattr(env, "unwrapped") else env
-        return cls(base.nominal_params, base.dt, base.max_force, **kwargs)
+        controller = cls(base.nominal_params, base.dt, base.max_force, **kwargs)
+        controller.set_filter_mode(getattr(base, "filter_mode", "known_road"))
+        return controller
+
+    def set_filter_mode(self, mode: str) -> None:
+        """Declare what the observations are: ``"known_road"`` (absolute) or ``"road_free"`` (relative)."""
+        if mode not in ("known_road", "road_free"):
+            raise ValueError(f"filter mode must be 'known_road' or 'road_free', got {mode!r}")
+        self.filter_mode = mode
 
     def initial_state(self, n_envs: int) -> np.ndarray:
         """Memory of ``n_envs`` fresh episodes, shape (n_envs, state_size)."""
@@ -75,6 +106,8 @@ class Controller:
         if obs.shape[-1] != 4 or obs.ndim not in (1, 2):
             raise ValueError(f"observation must have shape (4,) or (n, 4), got {obs.shape}")
         batch = obs.reshape(-1, 4)
+        if self.filter_mode == "road_free":
+            batch = road_referenced(batch)
         n = batch.shape[0]
         if self.state_size == 0:
             mem = np.zeros((n, 0))

@@ -160,6 +160,11 @@ def design_pismc(
 class PISMC(Controller):
     """PI sliding-mode control of eq. (22) on the estimate, with designed gains.
 
+    Needs the known-road filter (the paper's): the sliding surface ``C x`` weighs
+    the absolute positions ``z_s`` and ``z_u``. From the road-free filter it runs
+    on the road-referenced state (``z_r = 0``, see :class:`baselines.base.Controller`),
+    which changes the surface by ``(C_1 + C_3) z_r``.
+
     The memory (``state``, one float per env) is the integral of eq. (4),
     ``int C E x_hat dt``, accumulated at the control period (forward Euler), and
     reset at ``episode_start``.
@@ -170,6 +175,7 @@ class PISMC(Controller):
     """
 
     name = "pismc"
+    filter_modes = ("known_road",)
     state_size = 1
 
     def __init__(self, params: QuarterCarParams, dt: float, max_force: float, gains: PISMCGains | None = None) -> None:

@@ -2,10 +2,14 @@
 
 ``step_kernel`` chains the pieces in the order a real loop runs them:
 
-1. the force ``u`` (held) and the road drive the plant over one control period
-   (:func:`susp_gym.plant.integrate_period`, RK4 sub-steps);
-2. the sensors read ``y = H x + v`` at the end of the period (:mod:`susp_gym.sensors`);
-3. the Kalman filter predicts with ``[u, z_r]`` and updates with ``y`` (:mod:`susp_gym.kalman`);
+1. the commanded force ``u`` (held) goes through the actuator (ideal by default;
+   optionally a first-order lag and a rate limit, resolved at every physics
+   sub-step), and the actuator force and the road drive the plant over one
+   control period (:func:`susp_gym.plant.integrate_period`, RK4 sub-steps);
+2. the sensors read ``y = H x + v`` at the end of the period (:mod:`susp_gym.sensors`),
+   plus the body acceleration when the accelerometer is on;
+3. the Kalman filter predicts with ``[u, z_r]`` (known road, the paper's) or ``u``
+   alone (road-free, relative coordinates) and updates with ``y`` (:mod:`susp_gym.kalman`);
 4. RSD, RTF, the reward (:mod:`susp_gym.reward`) and the end-of-episode flags.
 
 The single env calls it once per step; the batched env calls the very same
@@ -23,7 +27,7 @@ import numpy as np
 from numba import njit, prange
 
 from susp_gym.jit_cache import key_on_sources
-from susp_gym.kalman import KF_WORK_SIZE, kf_step
+from susp_gym.kalman import KF_WORK_SIZE, kf_step, kf_step_road_free, kf_update_accelerometer
 from susp_gym.params import N_PARAMS, P_G, P_KT, P_MS, P_MU, P_XR
 from susp_gym.plant import integrate_period
 from susp_gym.reward import reward
@@ -42,7 +46,8 @@ S_X = 0  # true state x (4)
 S_XHAT = 4  # estimate x_hat (4)
 S_COV = 8  # covariance P (16, row-major)
 S_K = 24  # control steps taken
-S_SIZE = 25
+S_FORCE = 25  # actuator force at the end of the last period, N (the lag's and rate limit's memory)
+S_SIZE = 26
 
 # Per-episode configuration vector.
 C_NSUB = 0  # physics sub-steps per control period
@@ -59,7 +64,15 @@ C_P_TRUE = 19  # (N_PARAMS) the plant's parameters
 C_P_NOM = C_P_TRUE + N_PARAMS  # (N_PARAMS) the filter's nominal parameters
 C_BOUND_POS = C_P_NOM + N_PARAMS  # |z| beyond this (m) counts as divergence
 C_BOUND_VEL = C_BOUND_POS + 1  # |z'| beyond this (m/s) counts as divergence
-C_SIZE = C_BOUND_VEL + 1
+C_FILTER = C_BOUND_VEL + 1  # one of the FILTER_* codes
+C_ACT_DECAY = C_FILTER + 1  # actuator lag exp(-h / tau) per physics step; 0: no lag
+C_ACT_RATE = C_ACT_DECAY + 1  # largest force change per physics step, N; 0: no rate limit
+C_ACC_STD = C_ACT_RATE + 1  # body accelerometer noise std, m/s^2 (0 with noise off)
+C_ACC_R = C_ACC_STD + 1  # the filter's accelerometer variance, (m/s^2)^2; 0: no accelerometer
+C_SIZE = C_ACC_R + 1
+
+FILTER_KNOWN_ROAD = 0  # eq. (18): the road is a known input; x_hat = [z_s, z_s', z_u, z_u']
+FILTER_ROAD_FREE = 1  # relative coordinates, no road knowledge; x_hat = [z_s - z_u, z_s', z_u - z_r, z_u']
 
 # Per-step outputs.
 O_ACC = 0  # body acceleration z_s'', m/s^2
@@ -69,8 +82,9 @@ O_RTF = 3
 O_Y = 4  # (2) measurement
 O_REWARD = 6
 O_STATUS = 7  # one of the STATUS_* codes
-O_FORCE = 8  # applied force, N
-O_SIZE = 9
+O_FORCE = 8  # actuator force at the end of the step, N (the command when the actuator is ideal)
+O_Y_ACC = 9  # body accelerometer reading, m/s^2 (0 when off)
+O_SIZE = 10
 
 STATUS_OK = 0
 STATUS_TRAVEL = 1  # suspension travel used up: |RSD| >= 1
@@ -79,6 +93,7 @@ STATUS_PAST_END = 3  # the road has no samples for this step: the episode is ove
 STATUS_BAD_ACTION = 4  # NaN or infinite action
 
 N_NOISE = 4  # standard normals per step: two sensor channels, two process-noise channels
+N_NOISE_ACC = 5  # with the accelerometer: one more channel, last (so the first four keep their streams)
 WORK_SIZE = KF_WORK_SIZE
 
 
@@ -105,6 +120,62 @@ def reset_kernel(st: np.ndarray, x0: np.ndarray, xhat0: np.ndarray, p0: np.ndarr
 
 
 @njit(cache=True)
+def _actuated_period(
+    x: np.ndarray,
+    u: float,
+    f0: float,
+    decay: float,
+    rate: float,
+    road: np.ndarray,
+    i0: int,
+    n_sub: int,
+    h: float,
+    w_s: float,
+    w_u: float,
+    p: np.ndarray,
+) -> tuple[float, float]:
+    """One control period with the actuator resolved at every physics step.
+
+    The actuator force ``f`` follows the command ``u`` through a first-order lag
+    ``tau f' = u - f`` (``decay = exp(-h / tau)``), then a rate limit
+    ``|f'| <= rate / h``. Over each physics step the plant gets the step's mean
+    force (exact for the lag's exponential, and for the rate limit's ramp), so
+    the impulse the body receives does not depend on the step size.
+
+    Returns:
+        ``(acc, f)``: the body acceleration at the end of the period with the
+        force then acting, and that force.
+    """
+    f = f0
+    acc = 0.0
+    mean = f0
+    for j in range(n_sub):
+        if decay > 0.0:
+            target = u + (f - u) * decay
+            # Mean of u + (f - u) exp(-t / tau) over the step: 1 - decay = h / tau to first order.
+            c = (1.0 - decay) / -np.log(decay)
+            mean_lag = u + (f - u) * c
+        else:
+            target = u
+            mean_lag = u
+        step = target - f
+        if rate > 0.0 and abs(step) > rate:
+            step = rate if step > 0.0 else -rate
+            target = f + step
+            mean = f + 0.5 * step  # a ramp over the whole step: its mean is its midpoint
+        elif decay > 0.0:
+            mean = mean_lag
+        elif rate > 0.0:
+            mean = target - step * abs(step) / (2.0 * rate)  # a ramp that reaches u within the step
+        else:
+            mean = target
+        acc = integrate_period(x, mean, road, i0 + 2 * j, 1, h, w_s, w_u, p)
+        f = target
+    # integrate_period's acceleration uses the force held over the last step; the body feels f now.
+    return acc + (f - mean) / p[P_MS], f
+
+
+@njit(cache=True)
 def step_kernel(
     st: np.ndarray,
     cfg: np.ndarray,
@@ -120,7 +191,7 @@ def step_kernel(
         st: Car state (S_SIZE,), updated in place.
         cfg: Episode configuration (C_SIZE,).
         road: Road heights every ``h / 2`` s from t = 0.
-        z: Standard-normal draws for this step (N_NOISE,).
+        z: Standard-normal draws for this step (N_NOISE, or N_NOISE_ACC with the accelerometer).
         action: Normalised force; clipped to [-1, 1] and scaled by ``cfg[C_FMAX]``.
         out: Outputs (O_SIZE,), overwritten.
         work: Scratch (WORK_SIZE,).
@@ -141,33 +212,56 @@ def step_kernel(
     cov = st[S_COV : S_COV + 16].reshape((4, 4))
     p_true = cfg[C_P_TRUE : C_P_TRUE + N_PARAMS]
     zr0 = road[i0]
-    acc = integrate_period(x, u, road, i0, n_sub, cfg[C_H], cfg[C_PROC_STD] * z[2], cfg[C_PROC_STD + 1] * z[3], p_true)
+    w_s = cfg[C_PROC_STD] * z[2]
+    w_u = cfg[C_PROC_STD + 1] * z[3]
+    decay = cfg[C_ACT_DECAY]
+    rate = cfg[C_ACT_RATE]
+    if decay <= 0.0 and rate <= 0.0:
+        # Ideal actuator: the command acts over the whole period.
+        acc = integrate_period(x, u, road, i0, n_sub, cfg[C_H], w_s, w_u, p_true)
+        force = u
+    else:
+        acc, force = _actuated_period(x, u, st[S_FORCE], decay, rate, road, i0, n_sub, cfg[C_H], w_s, w_u, p_true)
+    st[S_FORCE] = force
     zr1 = road[i0 + 2 * n_sub]
     st[S_K] = k + 1
     out[O_ACC] = acc
     out[O_ZR] = zr1
-    out[O_FORCE] = u
+    out[O_FORCE] = force
     bpos = cfg[C_BOUND_POS]
     bvel = cfg[C_BOUND_VEL]
     y = out[O_Y : O_Y + 2]
     measure(x, H_MATRIX, cfg[C_SENSOR_STD : C_SENSOR_STD + 2], z, y)
+    r_acc = cfg[C_ACC_R]
+    y_acc = acc + cfg[C_ACC_STD] * z[4] if r_acc > 0.0 else 0.0
+    out[O_Y_ACC] = y_acc
     status = STATUS_OK
     if _out_of_bounds(st, S_X, bpos, bvel) or not np.isfinite(acc):
         status = STATUS_DIVERGED
     else:
-        kf_step(
-            xhat,
-            cov,
-            u,
-            zr0,
-            y,
-            cfg[C_DT],
-            cfg[C_P_NOM : C_P_NOM + N_PARAMS],
-            cfg[C_KF_Q : C_KF_Q + 4],
-            cfg[C_KF_R : C_KF_R + 2],
-            H_MATRIX,
-            work,
-        )
+        # The filter knows the command u, not the actuator's force: a lag is unmodelled dynamics.
+        p_nom = cfg[C_P_NOM : C_P_NOM + N_PARAMS]
+        road_free = cfg[C_FILTER] > 0.5
+        if road_free:
+            kf_step_road_free(
+                xhat, cov, u, y, cfg[C_DT], p_nom, cfg[C_KF_Q : C_KF_Q + 4], cfg[C_KF_R : C_KF_R + 2], work
+            )
+        else:
+            kf_step(
+                xhat,
+                cov,
+                u,
+                zr0,
+                y,
+                cfg[C_DT],
+                p_nom,
+                cfg[C_KF_Q : C_KF_Q + 4],
+                cfg[C_KF_R : C_KF_R + 2],
+                H_MATRIX,
+                work,
+            )
+        if r_acc > 0.0:
+            kf_update_accelerometer(xhat, cov, y_acc, u, r_acc, p_nom, road_free, work)
         if _out_of_bounds(st, S_XHAT, bpos, bvel):
             status = STATUS_DIVERGED
     rsd = (x[0] - x[2]) / p_true[P_XR]

@@ -353,8 +353,9 @@ RELATIVE_STATE_NAMES: tuple[str, ...] = ("deflection", "z_s_dot", "tire_deflecti
 
 # Scale of the unknown road velocity, m/s. The paper road's vertical velocity peaks at
 # 0.15 m/s (RMS 0.057); a white stand-in for a smooth, correlated signal must be larger
-# than its RMS or the filter trusts the model too long between the bump's slopes. 0.3 m/s
-# keeps the velocity errors within 1.6x of Table 2 (tests/test_filters.py).
+# than its RMS or the filter trusts the model too long between the bump's slopes. With 0.3 m/s
+# and the default sensors the velocity errors on the paper road are 1.8-1.9x Table 2's RMS
+# (tests/test_filters.py); the known-road filter, which is told the road, does better.
 DEFAULT_ROAD_VELOCITY_STD = 0.3
 # Model-error floor of the road-free filter (discrete Q diagonal, relative-state units squared).
 # Smaller than the known-road floor: there is no held-road error to cover, the road enters only
@@ -437,8 +438,85 @@ def kf_step_road_free(
     inputs = work[152:153]
     fill_model_relative(xhat, p, a, g)
     inputs[0] = u_prev
-    kf_predict(xhat, cov, a, g, inputs, dt, q, work)
-    kf_update(xhat, cov, y, H_RELATIVE, r, work)
+    # The sized kernels directly, as kf_step does: one variant to compile.
+    _predict_sized(xhat, cov, a, g, inputs, dt, q, work, 4, 1)
+    _update_sized(xhat, cov, y, H_RELATIVE, r, work, 4)
+
+
+@njit(cache=True)
+def kf_update_accelerometer(
+    xhat: np.ndarray,
+    cov: np.ndarray,
+    y_acc: float,
+    u: float,
+    r_acc: float,
+    p: np.ndarray,
+    relative: bool,
+    work: np.ndarray,
+) -> None:
+    """Scalar measurement update with a body accelerometer, ``y = z_s'' + v``, ``var(v) = r_acc``.
+
+    ``z_s'' = (u - f_s(d) - f_d(v)) / m_s`` (eq. 1) is predicted with the nonlinear
+    spring and damper at the estimate; the gain uses its Jacobian (an extended
+    Kalman update). Applied after the two-channel update of :func:`kf_step` or
+    :func:`kf_step_road_free` (independent noises: sequential updates are exact).
+
+    Args:
+        xhat: (4,) estimate, absolute (``relative=False``) or relative coordinates.
+        cov: (4, 4) covariance, updated in place (Joseph form).
+        y_acc: Accelerometer reading, m/s^2.
+        u: Force command over the period, N.
+        r_acc: Accelerometer noise variance, (m/s^2)^2.
+        p: Packed parameters of the filter's (nominal) model.
+        relative: The estimate is ``[z_s - z_u, z_s', z_u - z_r, z_u']``.
+        work: Scratch of at least ``KF_WORK_SIZE`` floats.
+    """
+    d = xhat[0] if relative else xhat[0] - xhat[2]
+    v = xhat[1] - xhat[3]
+    odd = p[P_ODD] > 0.5
+    quad = v * abs(v) if odd else v * v
+    ms = p[P_MS]
+    pred = (u - p[P_KS] * d - p[P_KSN] * d * d * d - p[P_BS] * v - p[P_BSN] * quad) / ms
+    dk = -(p[P_KS] + 3.0 * p[P_KSN] * d * d) / ms  # d pred / d deflection
+    db = -(p[P_BS] + 2.0 * p[P_BSN] * (abs(v) if odd else v)) / ms  # d pred / d relative velocity
+    hrow = work[64:68]
+    hrow[0] = dk
+    hrow[1] = db
+    hrow[2] = 0.0 if relative else -dk
+    hrow[3] = -db
+    ph = work[68:72]
+    s = r_acc
+    for i in range(4):
+        acc = 0.0
+        for j in range(4):
+            acc += cov[i, j] * hrow[j]
+        ph[i] = acc
+    for i in range(4):
+        s += hrow[i] * ph[i]
+    innov = y_acc - pred
+    kg = work[72:76]
+    for i in range(4):
+        kg[i] = ph[i] / s
+        xhat[i] += kg[i] * innov
+    ikh = work[80:96].reshape((4, 4))
+    tmp = work[96:112].reshape((4, 4))
+    for i in range(4):
+        for j in range(4):
+            ikh[i, j] = -kg[i] * hrow[j]
+        ikh[i, i] += 1.0
+    for i in range(4):
+        for j in range(4):
+            acc = 0.0
+            for c in range(4):
+                acc += ikh[i, c] * cov[c, j]
+            tmp[i, j] = acc
+    for i in range(4):
+        for j in range(i, 4):
+            acc = kg[i] * kg[j] * r_acc
+            for c in range(4):
+                acc += tmp[i, c] * ikh[j, c]
+            cov[i, j] = acc
+            cov[j, i] = acc
 
 
 def road_free_q(params: QuarterCarParams, dt: float, road_velocity_std: float, floor: np.ndarray) -> np.ndarray:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from susp_gym.envs.config import DEFAULT_KF_P0, EnvConfig
 from susp_gym.kalman import (
@@ -93,3 +94,108 @@ def test_road_free_estimate_does_not_depend_on_the_road_level(params: QuarterCar
     est1 = _filter(params, cfg, x1 @ H_MATRIX.T + noise)
     np.testing.assert_allclose(est1, est0, atol=1e-9)
     np.testing.assert_allclose(to_relative(x1, zr1), to_relative(x0, zr0), atol=1e-9)
+
+
+# --------------------------------------------------------------------------- #
+# In the env: filter modes and the accelerometer
+# --------------------------------------------------------------------------- #
+def _env_errors(**kwargs):
+    import gymnasium as gym
+
+    env = gym.make("QuarterCarActive-v0", **kwargs)
+    env.reset(seed=1)
+    base = env.unwrapped
+    err, obs_all = [], []
+    while True:
+        obs, _, term, trunc, info = env.step(np.zeros(1, dtype=np.float32))
+        truth = to_relative(info["state"], info["road"]) if base.filter_mode == "road_free" else info["state"]
+        err.append(truth - obs)
+        obs_all.append(obs)
+        if term or trunc:
+            break
+    err = np.array(err)
+    return np.sqrt(np.mean(err**2, axis=0)), np.array(obs_all), info
+
+
+def test_env_road_free_observation_is_the_relative_state() -> None:
+    rms_known, obs_known, _ = _env_errors()
+    rms_free, obs_free, _ = _env_errors(filter="road_free")
+    # The observation changes meaning: index 0 is the deflection, index 2 the tire deflection.
+    assert np.abs(obs_free[:, 2]).max() < 0.2 * np.abs(obs_known[:, 2]).max()
+    for i, name in enumerate(("z_s", "z_s_dot", "z_u", "z_u_dot")):
+        assert rms_free[i] < 4 * TABLE2["rms"][name], (name, rms_free[i])
+    # Without the road the velocities are harder to estimate than with it (DOMAIN.md section 2).
+    assert rms_free[1] > rms_known[1]
+
+
+@pytest.mark.parametrize("mode", ["known_road", "road_free"])
+def test_accelerometer_improves_the_velocity_estimates(mode: str) -> None:
+    rms_two, _, info_two = _env_errors(filter=mode)
+    rms_three, _, info_three = _env_errors(filter=mode, accelerometer_std=0.05)
+    assert "accelerometer" not in info_two and np.isfinite(info_three["accelerometer"])
+    assert rms_three[1] < rms_two[1] and rms_three[3] < rms_two[3]
+
+
+def test_accelerometer_reads_the_body_acceleration() -> None:
+    import gymnasium as gym
+
+    env = gym.make("QuarterCarActive-v0", accelerometer_std=0.05, episode_seconds=1.0)
+    env.reset(seed=0)
+    d = []
+    for _ in range(100):
+        *_, info = env.step(np.array([0.2], dtype=np.float32))
+        d.append(info["accelerometer"] - info["body_acc"])
+    assert abs(np.mean(d)) < 0.02 and np.std(d) == pytest.approx(0.05, rel=0.2)
+
+
+def test_filter_option_is_validated() -> None:
+    import gymnasium as gym
+
+    with pytest.raises(ValueError, match="filter must be one of"):
+        gym.make("QuarterCarActive-v0", filter="magic")
+    with pytest.raises(ValueError, match="accelerometer_std must be a finite number > 0"):
+        gym.make("QuarterCarActive-v0", accelerometer_std=0.0)
+
+
+# --------------------------------------------------------------------------- #
+# Classical controllers from both filter modes
+# --------------------------------------------------------------------------- #
+def test_controllers_read_the_filter_mode_and_say_what_they_need() -> None:
+    import gymnasium as gym
+
+    from baselines import CONTROLLERS
+    from baselines.lqr import LQR
+    from baselines.pismc import PISMC
+    from baselines.skyhook import Skyhook
+
+    env = gym.make("QuarterCarActive-v0", filter="road_free")
+    assert all(CONTROLLERS[n].from_env(env).filter_mode == "road_free" for n in CONTROLLERS)
+    assert PISMC.filter_modes == ("known_road",)
+    assert "road_free" in LQR.filter_modes and "road_free" in Skyhook.filter_modes
+    x_rel = np.array([[0.01, 0.2, -0.002, -0.3], [-0.03, -0.1, 0.004, 0.5]])
+    # The ride LQR weighs relative positions only: from road-free observations it is exactly u = -K_rel x_rel.
+    lqr = LQR.from_env(env)
+    action, _ = lqr.predict(x_rel)
+    expected = np.clip(-(x_rel @ lqr.gain_relative.reshape(4)) / lqr.max_force, -1, 1)
+    np.testing.assert_allclose(action[:, 0], expected, rtol=1e-6)
+    # Skyhook uses z_s', the same entry in both modes.
+    sky_free = Skyhook.from_env(env)
+    sky_known = Skyhook.from_env(gym.make("QuarterCarActive-v0"))
+    np.testing.assert_array_equal(sky_free.predict(x_rel)[0], sky_known.predict(x_rel)[0])
+    with pytest.raises(ValueError, match="filter mode must be"):
+        lqr.set_filter_mode("absolute")
+
+
+def test_classical_controllers_work_from_the_road_free_filter() -> None:
+    import gymnasium as gym
+
+    from baselines import CONTROLLERS
+    from susp_gym.evaluation import rollout
+    from susp_gym.metrics import episode_metrics
+
+    env = gym.make("QuarterCarActive-v0", filter="road_free")
+    passive = episode_metrics(rollout(env, CONTROLLERS["passive"].from_env(env), seed=0))
+    for name in ("skyhook", "lqr", "pismc"):
+        m = episode_metrics(rollout(env, CONTROLLERS[name].from_env(env), seed=0))
+        assert not m["failed"], name
+        assert m["rms_acc"] < 0.9 * passive["rms_acc"], (name, m["rms_acc"], passive["rms_acc"])

@@ -204,3 +204,85 @@ def test_batched_suite_equals_single_env_suite() -> None:
     assert single.config["batched"] is False and batched.config["batched"] is True
     assert [ep["road"] for ep in batched.episodes] == ["paper", "sine", "paper", "sine", "paper"]
     assert batched.to_json()["episodes"] == single.to_json()["episodes"]
+
+
+# --------------------------------------------------------------------------- #
+# Actuator realism
+# --------------------------------------------------------------------------- #
+def _forces(actions, **kwargs):
+    env = gym.make("QuarterCarActive-v0", noise=False, episode_seconds=1.0, **kwargs)
+    env.reset(seed=0)
+    out = []
+    for a in actions:
+        *_, info = env.step(np.array([a], dtype=np.float32))
+        out.append((info["force"], info["state"]))
+    return np.array([f for f, _ in out]), np.array([s for _, s in out])
+
+
+def test_actuator_ideal_by_default_and_force_limit_on() -> None:
+    forces, _ = _forces([0.5, -2.0, 1.0])
+    np.testing.assert_array_equal(forces, [1500.0, -3000.0, 3000.0])
+
+
+@pytest.mark.parametrize("bandwidth", [2.0, 10.0])
+def test_actuator_lag_step_response_matches_its_bandwidth(bandwidth: float) -> None:
+    forces, _ = _forces(np.full(40, 0.3), actuator_bandwidth=bandwidth)  # a 900 N step
+    t = 0.01 * np.arange(1, 41)
+    tau = 1.0 / (2.0 * np.pi * bandwidth)  # first-order lag, -3 dB at the bandwidth
+    step = 3000.0 * float(np.float32(0.3))  # the action is float32
+    np.testing.assert_allclose(forces, step * (1.0 - np.exp(-t / tau)), rtol=1e-10, atol=1e-9)
+
+
+def test_actuator_rate_limit_holds() -> None:
+    rate = 1.0e5  # N/s: 1 kN per 10 ms step
+    actions = np.r_[np.ones(6), -np.ones(8), np.full(4, 0.5)]
+    forces, _ = _forces(actions, actuator_rate_limit=rate)
+    steps = np.diff(np.r_[0.0, forces])
+    assert np.all(np.abs(steps) <= rate * 0.01 * (1 + 1e-12))
+    np.testing.assert_allclose(forces[:6], [1000, 2000, 3000, 3000, 3000, 3000])
+    np.testing.assert_allclose(forces[6:14], [2000, 1000, 0, -1000, -2000, -3000, -3000, -3000])
+    np.testing.assert_allclose(forces[14:], [-2000, -1000, 0, 1000])
+
+
+def test_actuator_lag_does_not_depend_on_the_physics_step() -> None:
+    # The plant gets each physics step's mean actuator force, so halving the step changes little.
+    actions = np.sin(0.3 * np.arange(60))
+    _, coarse = _forces(actions, actuator_bandwidth=8.0, actuator_rate_limit=2e5)
+    _, fine = _forces(actions, actuator_bandwidth=8.0, actuator_rate_limit=2e5, physics_dt=0.00025)
+    _, ideal = _forces(actions)
+    scale = np.abs(ideal).max(axis=0)
+    assert np.all(np.abs(coarse - fine).max(axis=0) < 2e-3 * scale)
+    # ... while the lag itself matters: it is a real change of the loop.
+    assert np.all(np.abs(coarse - ideal).max(axis=0) > 0.05 * scale)
+
+
+def test_actuator_options_are_validated() -> None:
+    with pytest.raises(ValueError, match="actuator_bandwidth must be a finite number > 0 Hz"):
+        gym.make("QuarterCarActive-v0", actuator_bandwidth=-1.0)
+    with pytest.raises(ValueError, match="half the physics rate"):
+        gym.make("QuarterCarActive-v0", actuator_bandwidth=2000.0)
+    with pytest.raises(ValueError, match="actuator_rate_limit must be a finite number > 0 N/s"):
+        gym.make("QuarterCarActive-v0", actuator_rate_limit=0.0)
+
+
+def test_realism_options_batched_equal_single() -> None:
+    from susp_gym.evaluation import rollout, rollout_batch
+    from susp_gym.metrics import episode_metrics
+
+    kwargs = {
+        "episode_seconds": 1.0,
+        "randomize": True,
+        "filter": "road_free",
+        "accelerometer_std": 0.1,
+        "actuator_bandwidth": 8.0,
+        "actuator_rate_limit": 2e5,
+    }
+    policy = _Gain([0.0, -1.0, 0.0, 0.0])  # one term: no summation-order rounding between batch and single
+    envs = gym.make_vec("QuarterCarActive-v0", num_envs=3, vectorization_mode="vector_entry_point", **kwargs)
+    env = gym.make("QuarterCarActive-v0", **kwargs)
+    batched = rollout_batch(envs, policy, seed=4)
+    for i, traj in enumerate(batched):
+        single = rollout(env, policy, seed=4 + i)
+        np.testing.assert_array_equal(traj.state, single.state)
+        np.testing.assert_array_equal(traj.estimate, single.estimate)
+        assert episode_metrics(traj)["rms_acc"] == episode_metrics(single)["rms_acc"]

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from susp_gym import core
+from susp_gym.kalman import DEFAULT_ROAD_FREE_Q_FLOOR, DEFAULT_ROAD_VELOCITY_STD, road_free_q
 from susp_gym.params import DAMPER_FORMS, N_PARAMS, QuarterCarParams
 from susp_gym.randomization import parse_ranges, sample_params
 from susp_gym.reward import WEIGHT_ORDER, weights_array
@@ -33,6 +34,7 @@ DEFAULT_KF_Q_FLOOR = (1e-8, 1e-5, 1e-8, 1e-3)
 DEFAULT_KF_P0 = (1e-6, 1e-4, 1e-6, 1e-4)
 OBS_BOUND_POS = 1.0  # m: far beyond the 0.15 m travel; past it the run has diverged
 OBS_BOUND_VEL = 10.0  # m/s
+FILTER_MODES: tuple[str, ...] = ("known_road", "road_free")
 # m/s (216 km/h): at 2.83 cycles/m, ISO 8608's shortest wave, that is 170 Hz, which 1 ms RK4 still resolves
 MAX_SPEED = 60.0
 
@@ -91,6 +93,11 @@ class EnvConfig:
     process_std: Any = DEFAULT_PROCESS_STD
     kf_q: Any = None
     kf_r: Any = None
+    filter: str = "known_road"
+    road_velocity_std: float = DEFAULT_ROAD_VELOCITY_STD
+    accelerometer_std: float | None = None
+    actuator_bandwidth: float | None = None
+    actuator_rate_limit: float | None = None
     terminate_on_travel: bool = True
     reward_weights: dict[str, float] | None = None
 
@@ -133,15 +140,38 @@ class EnvConfig:
         if self.kf_r is None:
             self.kf_r = self.sensor_std**2
         self.kf_r = _vector("kf_r", self.kf_r, 2, "m^2 and (m/s)^2", allow_zero=False)
+        if self.filter not in FILTER_MODES:
+            raise ValueError(f"filter must be one of {list(FILTER_MODES)}, got {self.filter!r}")
+        self.road_velocity_std = _positive("road_velocity_std", self.road_velocity_std, "m/s")
         if self.kf_q is None:
             # Process noise held over a period dt: velocity variance (sigma dt)^2,
             # displacement (sigma dt^2 / 2)^2, on top of the model-error floor.
             s_b, s_w = self.process_std
             dt = self.dt
-            self.kf_q = np.array(DEFAULT_KF_Q_FLOOR) + np.array(
-                [(s_b * dt * dt / 2) ** 2, (s_b * dt) ** 2, (s_w * dt * dt / 2) ** 2, (s_w * dt) ** 2]
-            )
+            if self.filter == "known_road":
+                self.kf_q = np.array(DEFAULT_KF_Q_FLOOR) + np.array(
+                    [(s_b * dt * dt / 2) ** 2, (s_b * dt) ** 2, (s_w * dt * dt / 2) ** 2, (s_w * dt) ** 2]
+                )
+            else:
+                # Relative coordinates: the deflection sees both accelerations; the road enters
+                # through its velocity (kalman.road_free_q).
+                held = np.array(
+                    [(s_b**2 + s_w**2) * (dt * dt / 2) ** 2, (s_b * dt) ** 2, (s_w * dt * dt / 2) ** 2, (s_w * dt) ** 2]
+                )
+                floor = np.array(DEFAULT_ROAD_FREE_Q_FLOOR) + held
+                self.kf_q = road_free_q(self.nominal_params, dt, self.road_velocity_std, floor)
         self.kf_q = _vector("kf_q", self.kf_q, 4, "state units squared")
+        if self.accelerometer_std is not None:
+            self.accelerometer_std = _positive("accelerometer_std", self.accelerometer_std, "m/s^2")
+        if self.actuator_bandwidth is not None:
+            self.actuator_bandwidth = _positive("actuator_bandwidth", self.actuator_bandwidth, "Hz")
+            if self.actuator_bandwidth > 0.5 / self.h:
+                raise ValueError(
+                    f"actuator_bandwidth must be <= {0.5 / self.h:g} Hz (half the physics rate), "
+                    f"got {self.actuator_bandwidth}"
+                )
+        if self.actuator_rate_limit is not None:
+            self.actuator_rate_limit = _positive("actuator_rate_limit", self.actuator_rate_limit, "N/s")
         self.reward_weights_array = weights_array(self.reward_weights)
 
     @property
@@ -203,7 +233,21 @@ class EnvConfig:
         c[core.C_P_NOM : core.C_P_NOM + N_PARAMS] = self.nominal_params.as_array()
         c[core.C_BOUND_POS] = OBS_BOUND_POS
         c[core.C_BOUND_VEL] = OBS_BOUND_VEL
+        c[core.C_FILTER] = core.FILTER_ROAD_FREE if self.filter == "road_free" else core.FILTER_KNOWN_ROAD
+        if self.actuator_bandwidth is not None:
+            # First-order lag with its -3 dB point at the bandwidth: tau = 1 / (2 pi f).
+            c[core.C_ACT_DECAY] = math.exp(-2.0 * math.pi * self.actuator_bandwidth * self.h)
+        if self.actuator_rate_limit is not None:
+            c[core.C_ACT_RATE] = self.actuator_rate_limit * self.h
+        if self.accelerometer_std is not None:
+            c[core.C_ACC_STD] = self.accelerometer_std if self.noise else 0.0
+            c[core.C_ACC_R] = self.accelerometer_std**2
         return c
+
+    @property
+    def n_noise(self) -> int:
+        """Standard normals drawn per step: four, five with the accelerometer."""
+        return core.N_NOISE if self.accelerometer_std is None else core.N_NOISE_ACC
 
     @classmethod
     def from_kwargs(cls, kwargs: dict[str, Any]) -> EnvConfig:

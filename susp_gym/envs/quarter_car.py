@@ -91,6 +91,10 @@ class QuarterCarActiveEnv(gym.Env):
     relative velocity ``z_s' - z_u'`` (eq. 17). A Kalman filter on the
     state-dependent model (eq. 18-20), with the force and the road as known
     inputs as in the paper, turns them into the state estimate the agent sees.
+    With ``filter="road_free"`` the filter needs no road: it estimates the
+    relative state ``[z_s - z_u, z_s', z_u - z_r, z_u']`` with the road velocity
+    as process noise (DOMAIN.md section 2). An optional body accelerometer
+    (``accelerometer_std``) adds a third channel to either filter.
 
     The goal is ride comfort (small body acceleration) without using up the
     suspension travel or unloading the tire.
@@ -103,6 +107,11 @@ class QuarterCarActiveEnv(gym.Env):
 
     ``Box(-1, 1, (1,), float32)``, the force as a fraction of ``max_force``.
     Actions outside [-1, 1] are clipped; a NaN or infinite action raises ``ValueError``.
+    The actuator is ideal by default (the commanded force acts at once); with
+    ``actuator_bandwidth`` (first-order lag, -3 dB at that frequency) and/or
+    ``actuator_rate_limit`` the force follows the command, resolved at every
+    physics step; ``info["force"]`` is then the actuator's force at the end of
+    the step. The filter knows the command only.
 
     | Num | Action                        | Min | Max | Unit                  |
     |-----|-------------------------------|-----|-----|-----------------------|
@@ -119,6 +128,16 @@ class QuarterCarActiveEnv(gym.Env):
     | 1   | body velocity z_s' (estimate)     | -10 | 10  | m/s  |
     | 2   | wheel displacement z_u (estimate) | -1  | 1   | m    |
     | 3   | wheel velocity z_u' (estimate)    | -10 | 10  | m/s  |
+
+    With ``filter="road_free"`` the same box holds the relative estimate
+    (``env.unwrapped.filter_mode`` says which):
+
+    | Num | Observation                                  | Min | Max | Unit |
+    |-----|----------------------------------------------|-----|-----|------|
+    | 0   | suspension deflection z_s - z_u (estimate)   | -1  | 1   | m    |
+    | 1   | body velocity z_s' (estimate)                | -10 | 10  | m/s  |
+    | 2   | tire deflection z_u - z_r (estimate)         | -1  | 1   | m    |
+    | 3   | wheel velocity z_u' (estimate)               | -10 | 10  | m/s  |
 
     ## Rewards
 
@@ -162,7 +181,7 @@ class QuarterCarActiveEnv(gym.Env):
     Every step's ``info`` holds: ``"state"`` (true x, m and m/s), ``"road"``
     (z_r, m), ``"body_acc"`` (z_s'', m/s^2), ``"force"`` (applied u, N),
     ``"rsd"``, ``"rtf"``, ``"measurement"`` (y: m, m/s), ``"diverged"`` and
-    ``"travel_exceeded"``. ``reset`` returns ``"state"``, ``"road"`` and
+    ``"travel_exceeded"``, and ``"accelerometer"`` (m/s^2) when it is on. ``reset`` returns ``"state"``, ``"road"`` and
     ``"params"`` (the plant's parameters for the episode).
 
     ## Arguments
@@ -202,6 +221,12 @@ class QuarterCarActiveEnv(gym.Env):
     | `sensor_std`          | `(2e-3, 2e-2)`       | sensor noise std: deflection (m), relative velocity (m/s)      |
     | `process_std`         | `(0, 0)`             | process-noise accelerations on body and wheel, m/s^2           |
     | `kf_q`, `kf_r`        | derived              | filter covariance diagonals (Q: 4, R: 2)                       |
+    | `filter`              | `"known_road"`       | `"known_road"` (eq. 18, the paper's) or `"road_free"` (relative |
+    |                       |                      | coordinates, no road knowledge); see Observation Space         |
+    | `road_velocity_std`   | `0.3`                | road-free filter: scale of the unknown road velocity, m/s      |
+    | `accelerometer_std`   | `None` (off)         | body accelerometer noise std, m/s^2; feeds the filter          |
+    | `actuator_bandwidth`  | `None` (ideal)       | first-order actuator lag, -3 dB frequency in Hz                |
+    | `actuator_rate_limit` | `None` (none)        | largest rate of change of the actuator force, N/s              |
     | `terminate_on_travel` | `True`               | end the episode when |RSD| >= 1                                |
     | `reward_weights`      | see Rewards          | dict with keys `acc`, `rtf`, `force`, `limit`                  |
 
@@ -235,7 +260,7 @@ class QuarterCarActiveEnv(gym.Env):
         self._st = np.zeros(core.S_SIZE)
         self._out = np.zeros(core.O_SIZE)
         self._work = np.zeros(core.WORK_SIZE)
-        self._noise = np.zeros((NOISE_BLOCK, core.N_NOISE))
+        self._noise = np.zeros((NOISE_BLOCK, cfg.n_noise))
         self._noise_j = NOISE_BLOCK
         self._fixed_road = cfg.sample_road(np.random.default_rng(0)) if road_is_fixed(cfg.road) else None
         self._road = self._fixed_road
@@ -243,6 +268,11 @@ class QuarterCarActiveEnv(gym.Env):
         self._zeros = np.zeros(4)
         self._n_steps = cfg.n_steps
         self._ready = False
+
+    @property
+    def filter_mode(self) -> str:
+        """What the observation is: ``"known_road"`` (absolute state) or ``"road_free"`` (relative state)."""
+        return self.config.filter
 
     @property
     def nominal_params(self) -> QuarterCarParams:
@@ -271,7 +301,7 @@ class QuarterCarActiveEnv(gym.Env):
 
     def _refill_noise(self) -> None:
         if self.config.noise:
-            self._noise = self.np_random.standard_normal((NOISE_BLOCK, core.N_NOISE))
+            self._noise = self.np_random.standard_normal((NOISE_BLOCK, self.config.n_noise))
         self._noise_j = 0
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -303,7 +333,7 @@ class QuarterCarActiveEnv(gym.Env):
             obs, state, out = sanitize_diverged(obs, state, out)
         if terminated:
             self._ready = False
-        acc, zr, rsd, rtf, y0, y1, rew, status, force = out.tolist()
+        acc, zr, rsd, rtf, y0, y1, rew, status, force, y_acc = out.tolist()
         truncated = bool(st[core.S_K] >= self._n_steps) and not terminated
         info = {
             "state": state,
@@ -313,6 +343,7 @@ class QuarterCarActiveEnv(gym.Env):
             "rsd": rsd,
             "rtf": rtf,
             "measurement": np.array((y0, y1)),
+            **({"accelerometer": y_acc} if self.config.accelerometer_std is not None else {}),
             "diverged": diverged,
             "travel_exceeded": status == core.STATUS_TRAVEL,
         }

@@ -131,7 +131,7 @@ class QuarterCarVectorEnv(VectorEnv):
         self._st = np.zeros((n, core.S_SIZE))
         self._out = np.zeros((n, core.O_SIZE))
         self._work = np.zeros((n, core.WORK_SIZE))
-        self._noise = np.zeros((n, NOISE_BLOCK, core.N_NOISE))
+        self._noise = np.zeros((n, NOISE_BLOCK, cfg.n_noise))
         self._noise_j = np.full(n, NOISE_BLOCK, dtype=np.int64)
         if road_is_fixed(cfg.road):
             self._fixed_road = cfg.sample_road(np.random.default_rng(0))
@@ -146,6 +146,11 @@ class QuarterCarVectorEnv(VectorEnv):
         self._true_params: list[QuarterCarParams] = [cfg.params] * n
         self._rngs: list[np.random.Generator] | None = None
         self._prev_done = np.zeros(n, dtype=bool)
+
+    @property
+    def filter_mode(self) -> str:
+        """What the observations are: ``"known_road"`` (absolute states) or ``"road_free"`` (relative states)."""
+        return self.config.filter
 
     @property
     def nominal_params(self) -> QuarterCarParams:
@@ -246,7 +251,7 @@ class QuarterCarVectorEnv(VectorEnv):
         if refill.size:
             if self.config.noise:
                 for i in refill:
-                    self._noise[i] = self._rngs[i].standard_normal((NOISE_BLOCK, core.N_NOISE))
+                    self._noise[i] = self._rngs[i].standard_normal((NOISE_BLOCK, self.config.n_noise))
             self._noise_j[refill] = 0
         step = core.step_batch if self.num_envs >= PARALLEL_MIN_ENVS else core.step_batch_serial
         step(
@@ -304,11 +309,14 @@ class QuarterCarVectorEnv(VectorEnv):
             "rsd": out[:, core.O_RSD],
             "rtf": out[:, core.O_RTF],
             "measurement": out[:, core.O_Y : core.O_Y + 2],
+            **({"accelerometer": out[:, core.O_Y_ACC]} if self.config.accelerometer_std is not None else {}),
             "diverged": status == core.STATUS_DIVERGED,
             "travel_exceeded": status == core.STATUS_TRAVEL,
         }
         for key in ("body_acc", "force", "rsd", "rtf", "measurement", "diverged", "travel_exceeded"):
             info["_" + key] = active
+        if "accelerometer" in info:
+            info["_accelerometer"] = active
         if reset_index.size:
             info["params"] = self._params_array(reset_index)
             info["_params"] = reset_mask
