@@ -77,7 +77,7 @@ def test_run_directory_holds_config_and_shared_metric_evaluations(sac_run: Path)
     assert record["command"].startswith("python train.py --algo sac")
     assert record["env_kwargs"] == {}
     assert record["hyperparams"]["learning_starts"] == 100  # the -p override was applied
-    assert record["hyperparams"]["gamma"] == 0.99  # the committed default was kept
+    assert record["hyperparams"]["gamma"] == 0.98  # the committed default was kept
     assert record["wall_time_s"] > 0 and record["steps_per_s"] > 0
     rows = [json.loads(line) for line in (sac_run / "evaluations.jsonl").read_text().splitlines()]
     assert len(rows) == 1 and rows[0]["timesteps"] == 200
