@@ -9,8 +9,8 @@ ending the episode at the travel limit; the cap bounds the reward to
 [1 - COST_CAP, 1]. The barrier ``b`` is zero below 70 % of a limit and reaches
 1 at the limit (|RSD| = 1: travel used up; |RTF| = 1: the wheel unloads). Its
 default weight 5 makes it cost as much as the cap at 89 % of a limit: with the
-earlier weight 1, SAC (the hyperparameters of ``agents/configs/sac.json``, seed
-0) learned to hold the body level over the pothole until the travel ran out
+earlier weight 1, SAC (256x256 networks, gamma 0.99, seed 0; docs/RL.md)
+learned to hold the body level over the pothole until the travel ran out
 (|RSD| >= 1 in its evaluations at 15k, 20k and 25k steps): a barrier as gentle
 as the comfort term did not keep it off the stop. The reference values put the passive car on the paper road at a cost
 of about 0.2 per step, so SAC and PPO see rewards of order one without reward
