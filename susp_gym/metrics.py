@@ -87,7 +87,14 @@ def _peak(a: np.ndarray) -> float:
 
 
 def _rms(a: np.ndarray) -> float:
-    return float(np.sqrt(np.mean(np.square(a)))) if a.size else float("nan")
+    a = np.asarray(a, dtype=np.float64)
+    if not a.size:
+        return float("nan")
+    # Scaled by the peak so that a diverged record (values up to 1e300) gives a finite RMS, not an overflow.
+    peak = float(np.max(np.abs(a)))
+    if peak == 0.0 or not np.isfinite(peak):
+        return peak
+    return peak * float(np.sqrt(np.mean(np.square(a / peak))))
 
 
 def episode_metrics(traj: Trajectory) -> dict[str, float]:

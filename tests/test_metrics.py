@@ -60,3 +60,14 @@ def test_aggregate_mean_std_and_failure_rate():
     assert agg["failure_rate"] == 0.5 and agg["episodes"] == 2
     with pytest.raises(ValueError):
         aggregate([])
+
+
+def test_rms_of_a_diverged_record_is_finite_without_warnings():
+    import warnings
+
+    from susp_gym.metrics import _rms
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert _rms(np.array([1e300, -1e300, 0.0])) == pytest.approx(1e300 * np.sqrt(2 / 3))
+    assert _rms(np.array([3.0, 4.0])) == pytest.approx(np.sqrt(12.5))
