@@ -213,8 +213,35 @@ class TestBadInput:
     def test_render_mode_is_refused(self):
         from susp_gym.envs.quarter_car import QuarterCarActiveEnv
 
-        with pytest.raises(ValueError, match="render_mode must be None"):
+        with pytest.raises(ValueError, match="render_mode must be None or 'rgb_array'"):
             QuarterCarActiveEnv(render_mode="human")
+
+
+class TestRender:
+    def test_frames_show_the_car_moving(self):
+        env = gym.make("QuarterCarActive-v0", render_mode="rgb_array", noise=False)
+        env.reset(seed=0)
+        first = env.render()
+        assert first.shape == (240, 320, 3) and first.dtype == np.uint8
+        for _ in range(500):  # onto the bump
+            env.step(ZERO)
+        on_bump = env.render()
+        body = np.array([52, 101, 164], dtype=np.uint8)
+        rows_first = np.where(np.all(first == body, axis=-1).any(axis=1))[0]
+        rows_bump = np.where(np.all(on_bump == body, axis=-1).any(axis=1))[0]
+        # The body rides about 0.1 m (40 px) higher on top of the bump.
+        assert rows_first.mean() - rows_bump.mean() == pytest.approx(400 * 0.1, abs=8)
+
+    def test_gymnasium_render_check_and_sb3_make_vec_env(self):
+        from gymnasium.utils.env_checker import check_env
+        from stable_baselines3.common.env_util import make_vec_env
+
+        check_env(gym.make("QuarterCarActive-v0", render_mode="rgb_array").unwrapped)
+        venv = make_vec_env("QuarterCarActive-v0", n_envs=2, seed=0)
+        obs = venv.reset()
+        assert obs.shape == (2, 4)
+        venv.step(np.zeros((2, 1), dtype=np.float32))
+        venv.close()
 
 
 class TestOptions:

@@ -176,6 +176,13 @@ class QuarterCarActiveEnv(gym.Env):
       length of a paper, ISO or sine road. An ISO road draws a new realisation
       from ``np_random`` at every reset unless ``road_options={"seed": ...}``.
 
+    ## Rendering
+
+    ``render_mode="rgb_array"``: ``render()`` returns a 240 x 320 RGB frame of
+    the car (body, spring, damper, wheel) over one second of road either side,
+    displacements magnified 400 px/m, and a bar for the actuator force. Drawn
+    with numpy alone (:mod:`susp_gym.rendering`).
+
     ## Information
 
     Every step's ``info`` holds: ``"state"`` (true x, m and m/s), ``"road"``
@@ -243,11 +250,11 @@ class QuarterCarActiveEnv(gym.Env):
     * v0: Initial version.
     """
 
-    metadata = {"render_modes": [], "render_fps": 100}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 100}
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
-        if render_mode is not None:
-            raise ValueError(f"render_mode must be None (no rendering), got {render_mode!r}")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.render_mode = render_mode
         self.config = EnvConfig.from_kwargs(kwargs)
         cfg = self.config
@@ -298,6 +305,21 @@ class QuarterCarActiveEnv(gym.Env):
             "params": self._true_params,
         }
         return obs, info
+
+    def render(self) -> np.ndarray | None:
+        """An RGB frame of the car (``render_mode="rgb_array"``), displacements magnified 400 px/m."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; make the env with render_mode='rgb_array'")
+            return None
+        if self._road is None:
+            raise RuntimeError("call reset() before render()")
+        from susp_gym.rendering import render_frame
+
+        t = self._st[core.S_K] * self.dt
+        grid = np.arange(self._road.size) * (self.config.h / 2.0)
+        return render_frame(
+            self._st[core.S_X : core.S_X + 4], t, grid, self._road, self._out[core.O_FORCE] / self.max_force
+        )
 
     def _refill_noise(self) -> None:
         if self.config.noise:
