@@ -28,8 +28,9 @@ class _SourcesKeyedCache(FunctionCache):
         self._sources_hash = sources_hash
 
     def _index_key(self, sig, codegen):
-        sig_key, machine, hashes = super()._index_key(sig, codegen)
-        return sig_key, machine, (*hashes, self._sources_hash)
+        # Any hashable, picklable key works for numba's index; wrapping (rather
+        # than unpacking numba's private tuple) survives changes of its layout.
+        return (super()._index_key(sig, codegen), self._sources_hash)
 
 
 def sources_hash(module_names: Iterable[str]) -> str:
@@ -53,12 +54,14 @@ def key_on_sources(module_names: Iterable[str]) -> int:
     names = list(module_names)
     key = sources_hash(names)
     count = 0
+    if not hasattr(FunctionCache, "_index_key"):  # a numba whose cache internals moved: plain per-file keys
+        return 0
     for module in map(importlib.import_module, names):
         for obj in list(vars(module).values()):
             if (
                 isinstance(obj, Dispatcher)
                 and obj.py_func.__module__ == module.__name__
-                and isinstance(obj._cache, FunctionCache)
+                and isinstance(getattr(obj, "_cache", None), FunctionCache)
                 and not isinstance(obj._cache, _SourcesKeyedCache)
             ):
                 obj._cache = _SourcesKeyedCache(obj.py_func, key)
