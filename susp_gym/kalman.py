@@ -29,6 +29,7 @@ import numpy as np
 from numba import njit
 
 from susp_gym.params import P_BS, P_BSN, P_KS, P_KSN, P_KT, P_MS, P_MU, P_ODD, QuarterCarParams
+from susp_gym.plant import secant_coefficients
 from susp_gym.sensors import H_MATRIX
 
 _TAYLOR_ORDER = 10  # with ||A dt / 2^s|| <= 0.5 the truncation error is below 1e-10
@@ -146,8 +147,7 @@ def fill_model(xhat: np.ndarray, p: np.ndarray, a: np.ndarray, g: np.ndarray) ->
     """Write ``A_f(x_hat)`` (4, 4) and ``G = [B_f, E]`` (4, 2) of eq. (15) for packed params ``p``."""
     d = xhat[0] - xhat[2]
     v = xhat[1] - xhat[3]
-    k = p[P_KS] + p[P_KSN] * d * d
-    b = p[P_BS] + p[P_BSN] * abs(v) if p[P_ODD] > 0.5 else p[P_BS] + p[P_BSN] * v
+    k, b = secant_coefficients(d, v, p)
     ms = p[P_MS]
     mu = p[P_MU]
     kt = p[P_KT]
@@ -379,8 +379,7 @@ def fill_model_relative(xr: np.ndarray, p: np.ndarray, a: np.ndarray, g: np.ndar
     """
     d = xr[0]
     v = xr[1] - xr[3]
-    k = p[P_KS] + p[P_KSN] * d * d
-    b = p[P_BS] + p[P_BSN] * abs(v) if p[P_ODD] > 0.5 else p[P_BS] + p[P_BSN] * v
+    k, b = secant_coefficients(d, v, p)
     ms = p[P_MS]
     mu = p[P_MU]
     kt = p[P_KT]

@@ -139,6 +139,17 @@ def body_acceleration(x: np.ndarray, u: np.ndarray | float, params: QuarterCarPa
 # Simulation kernels (numba), shared by the single and the batched env
 # --------------------------------------------------------------------------- #
 @njit(cache=True, inline="always")
+def secant_coefficients(d: float, v: float, p: np.ndarray) -> tuple[float, float]:
+    """Secant stiffness and damping (kernel form of :func:`effective_coefficients`).
+
+    ``k = K_s + K_sn d^2``; ``b = B_s + B_sn v`` (printed damper) or ``B_s + B_sn |v|`` (odd).
+    """
+    k = p[P_KS] + p[P_KSN] * d * d
+    b = p[P_BS] + p[P_BSN] * abs(v) if p[P_ODD] > 0.5 else p[P_BS] + p[P_BSN] * v
+    return k, b
+
+
+@njit(cache=True, inline="always")
 def derivative(
     z_s: float,
     v_s: float,

@@ -19,6 +19,8 @@ import numpy as np
 from scipy.fft import irfft, next_fast_len
 from scipy.signal import lfilter, welch
 
+from susp_gym.validation import check_positive
+
 
 class Road(ABC):
     """A road height profile ``z_r(t)`` in metres.
@@ -139,15 +141,6 @@ def _iso_class(road_class: str) -> str:
     return road_class.upper()
 
 
-def _check_positive(name: str, value: Any, unit: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError(f"{name} must be a number in {unit}, got {value!r}")
-    value = float(value)
-    if not (math.isfinite(value) and value > 0):
-        raise ValueError(f"{name} must be a finite number > 0 {unit}, got {value}")
-    return value
-
-
 def _check_nonnegative(name: str, value: Any, unit: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ValueError(f"{name} must be a number in {unit}, got {value!r}")
@@ -226,8 +219,8 @@ class ISO8608Road(Road):
     ) -> None:
         self.road_class = _iso_class(road_class)
         self.name = f"iso8608-{self.road_class}"
-        self.speed = _check_positive("speed", speed, "m/s")
-        self.duration = _check_positive("duration", duration, "s")
+        self.speed = check_positive("speed", speed, "m/s")
+        self.duration = check_positive("duration", duration, "s")
         if method not in ISO8608_METHODS:
             raise ValueError(f"method must be one of {list(ISO8608_METHODS)}, got {method!r}")
         self.method = method
@@ -236,11 +229,11 @@ class ISO8608Road(Road):
                 "n_min and n_max set the band of method 'sinusoids'; 'filtered_noise' has the cut-on "
                 f"n00 = {ISO8608_N00} cycles/m and no upper limit (choose the grid with dx)"
             )
-        self.n_min = _check_positive("n_min", ISO8608_N_MIN if n_min is None else n_min, "cycles/m")
-        self.n_max = _check_positive("n_max", ISO8608_N_MAX if n_max is None else n_max, "cycles/m")
+        self.n_min = check_positive("n_min", ISO8608_N_MIN if n_min is None else n_min, "cycles/m")
+        self.n_max = check_positive("n_max", ISO8608_N_MAX if n_max is None else n_max, "cycles/m")
         if self.n_min >= self.n_max:
             raise ValueError(f"n_min must be < n_max, got n_min={self.n_min}, n_max={self.n_max} cycles/m")
-        self.dx = 1.0 / (32.0 * self.n_max) if dx is None else _check_positive("dx", dx, "m")
+        self.dx = 1.0 / (32.0 * self.n_max) if dx is None else check_positive("dx", dx, "m")
         if self.dx * self.n_max > 0.25:
             raise ValueError(
                 f"dx must be <= 0.25 / n_max = {0.25 / self.n_max:.4g} m (4 points per shortest wave), got {self.dx}"
@@ -286,7 +279,7 @@ class ISO8608Road(Road):
             rng: The generator every random draw is taken from.
             length: Profile length, m; ``None`` for :meth:`profile_length`.
         """
-        length = self.profile_length() if length is None else _check_positive("length", length, "m")
+        length = self.profile_length() if length is None else check_positive("length", length, "m")
         if self.method == "filtered_noise":
             n_pts = math.ceil(length / self.dx) + 1
             a = math.exp(-2.0 * math.pi * ISO8608_N00 * self.dx)
@@ -434,12 +427,12 @@ class BumpRoad(Road):
         start: float = DEFAULT_EVENT_START,
         duration: float | None = None,
     ) -> None:
-        self.event_height = _check_positive("height", height, "m")
-        self.length = _check_positive("length", length, "m")
-        self.speed = _check_positive("speed", speed, "m/s")
+        self.event_height = check_positive("height", height, "m")
+        self.length = check_positive("length", length, "m")
+        self.speed = check_positive("speed", speed, "m/s")
         self.start = _check_nonnegative("start", start, "s")
         end = self.start + self.length / self.speed
-        self.duration = end + DEFAULT_EVENT_SETTLE if duration is None else _check_positive("duration", duration, "s")
+        self.duration = end + DEFAULT_EVENT_SETTLE if duration is None else check_positive("duration", duration, "s")
 
     def height(self, t: np.ndarray) -> np.ndarray:
         t = np.asarray(t, dtype=np.float64)
@@ -480,9 +473,9 @@ class SineRoad(Road):
     name = "sine"
 
     def __init__(self, amplitude: float = 0.01, frequency: float = 1.0, duration: float = 15.0) -> None:
-        self.amplitude = _check_positive("amplitude", amplitude, "m")
-        self.frequency = _check_positive("frequency", frequency, "Hz")
-        self.duration = _check_positive("duration", duration, "s")
+        self.amplitude = check_positive("amplitude", amplitude, "m")
+        self.frequency = check_positive("frequency", frequency, "Hz")
+        self.duration = check_positive("duration", duration, "s")
 
     def height(self, t: np.ndarray) -> np.ndarray:
         t = np.asarray(t, dtype=np.float64)
@@ -540,7 +533,7 @@ class TabulatedRoad(Road):
                     "a 1-D road array holds heights only: give road_options={'dt': sample period in s}, "
                     "or pass an (n, 2) array of (time s, height m)"
                 )
-            dt = _check_positive("dt", dt, "s")
+            dt = check_positive("dt", dt, "s")
             return cls(dt * np.arange(arr.size), arr, name=name)
         if dt is not None:
             raise ValueError("dt is only for a 1-D array of heights; an (n, 2) array carries its own times")

@@ -22,6 +22,7 @@ from susp_gym.reward import WEIGHT_ORDER, weights_array
 from susp_gym.road import DEFAULT_SPEED, Road, build_road
 from susp_gym.road import ROAD_NAMES as ROAD_NAMES  # re-exported: the names `road` accepts
 from susp_gym.sensors import DEFAULT_SENSOR_STD
+from susp_gym.validation import check_positive
 
 DEFAULT_DT = 0.01  # s: 100 Hz control, DOMAIN.md section 5 ("100 Hz or faster")
 DEFAULT_PHYSICS_DT = 0.001  # s: 1 kHz RK4, 88 steps per wheel-hop period (11.4 Hz)
@@ -50,15 +51,6 @@ def make_road(
     ``ValueError`` listing what is accepted.
     """
     return build_road(road, speed=speed, episode_seconds=episode_seconds, options=road_options)
-
-
-def _positive(name: str, value: Any, unit: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError(f"{name} must be a number in {unit}, got {value!r}")
-    value = float(value)
-    if not (math.isfinite(value) and value > 0):
-        raise ValueError(f"{name} must be a finite number > 0 {unit}, got {value}")
-    return value
 
 
 def _vector(name: str, value: Any, n: int, unit: str, allow_zero: bool = True) -> np.ndarray:
@@ -106,9 +98,9 @@ class EnvConfig:
             raise ValueError(f"noise must be True or False, got {self.noise!r}")
         if not isinstance(self.terminate_on_travel, (bool, np.bool_)):
             raise ValueError(f"terminate_on_travel must be True or False, got {self.terminate_on_travel!r}")
-        self.max_force = _positive("max_force", self.max_force, "N")
-        self.dt = _positive("dt", self.dt, "s")
-        self.physics_dt = _positive("physics_dt", self.physics_dt, "s")
+        self.max_force = check_positive("max_force", self.max_force, "N")
+        self.dt = check_positive("dt", self.dt, "s")
+        self.physics_dt = check_positive("physics_dt", self.physics_dt, "s")
         if self.physics_dt > 0.001 + 1e-15:
             raise ValueError(f"physics_dt must be <= 0.001 s (1 kHz or faster), got {self.physics_dt}")
         if self.dt > 0.1:
@@ -130,8 +122,8 @@ class EnvConfig:
         # Absolute intervals around `params`; None when off (then reset draws nothing).
         self.param_ranges = parse_ranges(self.randomize, self.params)
         if self.episode_seconds is not None:
-            self.episode_seconds = _positive("episode_seconds", self.episode_seconds, "s")
-        self.speed = _positive("speed", self.speed, "m/s")
+            self.episode_seconds = check_positive("episode_seconds", self.episode_seconds, "s")
+        self.speed = check_positive("speed", self.speed, "m/s")
         if self.speed > MAX_SPEED:
             raise ValueError(f"speed must be <= {MAX_SPEED} m/s, got {self.speed}")
         self.road = make_road(self.road, self.episode_seconds, self.speed, self.road_options)
@@ -142,7 +134,7 @@ class EnvConfig:
         self.kf_r = _vector("kf_r", self.kf_r, 2, "m^2 and (m/s)^2", allow_zero=False)
         if self.filter not in FILTER_MODES:
             raise ValueError(f"filter must be one of {list(FILTER_MODES)}, got {self.filter!r}")
-        self.road_velocity_std = _positive("road_velocity_std", self.road_velocity_std, "m/s")
+        self.road_velocity_std = check_positive("road_velocity_std", self.road_velocity_std, "m/s")
         if self.kf_q is None:
             # Process noise held over a period dt: velocity variance (sigma dt)^2,
             # displacement (sigma dt^2 / 2)^2, on top of the model-error floor.
@@ -162,16 +154,16 @@ class EnvConfig:
                 self.kf_q = road_free_q(self.nominal_params, dt, self.road_velocity_std, floor)
         self.kf_q = _vector("kf_q", self.kf_q, 4, "state units squared")
         if self.accelerometer_std is not None:
-            self.accelerometer_std = _positive("accelerometer_std", self.accelerometer_std, "m/s^2")
+            self.accelerometer_std = check_positive("accelerometer_std", self.accelerometer_std, "m/s^2")
         if self.actuator_bandwidth is not None:
-            self.actuator_bandwidth = _positive("actuator_bandwidth", self.actuator_bandwidth, "Hz")
+            self.actuator_bandwidth = check_positive("actuator_bandwidth", self.actuator_bandwidth, "Hz")
             if self.actuator_bandwidth > 0.5 / self.h:
                 raise ValueError(
                     f"actuator_bandwidth must be <= {0.5 / self.h:g} Hz (half the physics rate), "
                     f"got {self.actuator_bandwidth}"
                 )
         if self.actuator_rate_limit is not None:
-            self.actuator_rate_limit = _positive("actuator_rate_limit", self.actuator_rate_limit, "N/s")
+            self.actuator_rate_limit = check_positive("actuator_rate_limit", self.actuator_rate_limit, "N/s")
         self.reward_weights_array = weights_array(self.reward_weights)
 
     @property
