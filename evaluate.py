@@ -172,7 +172,7 @@ def main(argv: list[str] | None = None) -> int:
     estimator = next((r for r in results if r.name == "pismc"), results[0])
     print(format_table2(estimator, show_paper=isinstance(road, PaperRoad)))
     if args.out is not None:
-        written = write_metrics(results, args.out, meta={"road": road_label})
+        written = write_metrics(results, args.out, meta={"road": road_label}, paper_road=isinstance(road, PaperRoad))
         if not args.no_figures:
             from susp_gym.figures import save_figures
 

@@ -40,16 +40,18 @@ def _cell_for(key: str, mean: float, std: float | None, width: int) -> str:
     return _cell(mean, std, width, 0 if key.endswith("force") else 4)
 
 
-def table_rows(results: Sequence[EvaluationResult], meta: dict[str, Any] | None = None) -> list[dict[str, Any]]:
+def table_rows(
+    results: Sequence[EvaluationResult], meta: dict[str, Any] | None = None, paper_road: bool = True
+) -> list[dict[str, Any]]:
     """One row per policy: ``{"policy": name, **meta, "paper_row": ..., key: mean, key_std: std, ...}``.
 
-    ``meta`` (e.g. ``{"road": "ISO 8608 class C at 20 m/s"}``) is repeated in every row.
+    ``meta`` (e.g. ``{"road": "ISO 8608 class C at 20 m/s"}``) is repeated in every row. ``paper_row``
+    names the paper's Table 3 row to compare with, and is ``None`` off the paper's road (``paper_road=False``).
     """
     rows = []
     for res in results:
-        rows.append(
-            {"policy": res.name, **(meta or {}), "paper_row": PAPER_ROW_FOR_POLICY.get(res.name), **res.summary}
-        )
+        paper = PAPER_ROW_FOR_POLICY.get(res.name) if paper_road else None
+        rows.append({"policy": res.name, **(meta or {}), "paper_row": paper, **res.summary})
     return rows
 
 
@@ -144,7 +146,12 @@ def format_table2(result: EvaluationResult, show_paper: bool = True) -> str:
     return "\n".join(lines)
 
 
-def write_metrics(results: Sequence[EvaluationResult], out_dir: Path, meta: dict[str, Any] | None = None) -> list[Path]:
+def write_metrics(
+    results: Sequence[EvaluationResult],
+    out_dir: Path,
+    meta: dict[str, Any] | None = None,
+    paper_road: bool = True,
+) -> list[Path]:
     """Write ``metrics.json`` (list of :func:`table_rows`) and ``metrics.csv`` (the same rows).
 
     ``meta`` (e.g. the road) is repeated in every row.
@@ -154,7 +161,7 @@ def write_metrics(results: Sequence[EvaluationResult], out_dir: Path, meta: dict
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    rows = table_rows(results, meta)
+    rows = table_rows(results, meta, paper_road=paper_road)
     json_path = out_dir / "metrics.json"
     json_path.write_text(json.dumps(rows, indent=2, allow_nan=True) + "\n")
     columns: list[str] = []
