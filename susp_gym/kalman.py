@@ -29,7 +29,7 @@ import numpy as np
 from numba import njit
 
 from susp_gym.params import P_BS, P_BSN, P_KS, P_KSN, P_KT, P_MS, P_MU, P_ODD, QuarterCarParams
-from susp_gym.plant import secant_coefficients
+from susp_gym.plant import FASTMATH, secant_coefficients
 from susp_gym.sensors import H_MATRIX
 
 _TAYLOR_ORDER = 10  # with ||A dt / 2^s|| <= 0.5 the truncation error is below 1e-10
@@ -75,11 +75,108 @@ def zoh_discretize(a: np.ndarray, g: np.ndarray, dt: float, phi: np.ndarray, gam
             gam[i, j] = work[_W_GAM + 4 * i + j]
 
 
+# 4x4 matrices as 16-tuples (row-major): numba keeps them in registers, where the
+# flat scratch of the general path is reloaded after every store (it may alias ``a``
+# and ``g``). Every sum starts from 0.0 and adds the terms in the general loops'
+# order, so both paths give the same bits.
+@njit(cache=True, inline="always")
+def _mm4(x: tuple, y: tuple) -> tuple:
+    """``x @ y`` of two row-major 4x4 tuples, summed as ``((((0 + x_i0 y_0j) + x_i1 y_1j) + ...)``."""
+    return (
+        0.0 + x[0] * y[0] + x[1] * y[4] + x[2] * y[8] + x[3] * y[12],
+        0.0 + x[0] * y[1] + x[1] * y[5] + x[2] * y[9] + x[3] * y[13],
+        0.0 + x[0] * y[2] + x[1] * y[6] + x[2] * y[10] + x[3] * y[14],
+        0.0 + x[0] * y[3] + x[1] * y[7] + x[2] * y[11] + x[3] * y[15],
+        0.0 + x[4] * y[0] + x[5] * y[4] + x[6] * y[8] + x[7] * y[12],
+        0.0 + x[4] * y[1] + x[5] * y[5] + x[6] * y[9] + x[7] * y[13],
+        0.0 + x[4] * y[2] + x[5] * y[6] + x[6] * y[10] + x[7] * y[14],
+        0.0 + x[4] * y[3] + x[5] * y[7] + x[6] * y[11] + x[7] * y[15],
+        0.0 + x[8] * y[0] + x[9] * y[4] + x[10] * y[8] + x[11] * y[12],
+        0.0 + x[8] * y[1] + x[9] * y[5] + x[10] * y[9] + x[11] * y[13],
+        0.0 + x[8] * y[2] + x[9] * y[6] + x[10] * y[10] + x[11] * y[14],
+        0.0 + x[8] * y[3] + x[9] * y[7] + x[10] * y[11] + x[11] * y[15],
+        0.0 + x[12] * y[0] + x[13] * y[4] + x[14] * y[8] + x[15] * y[12],
+        0.0 + x[12] * y[1] + x[13] * y[5] + x[14] * y[9] + x[15] * y[13],
+        0.0 + x[12] * y[2] + x[13] * y[6] + x[14] * y[10] + x[15] * y[14],
+        0.0 + x[12] * y[3] + x[13] * y[7] + x[14] * y[11] + x[15] * y[15],
+    )
+
+
+@njit(cache=True, inline="always")
+def _mv4(x: tuple, v0: float, v1: float, v2: float, v3: float, c0: float, c1: float, c2: float, c3: float) -> tuple:
+    """``c + x @ v`` for a row-major 4x4 tuple, summed as ``((((c_i + x_i0 v_0) + x_i1 v_1) + ...)``."""
+    return (
+        c0 + x[0] * v0 + x[1] * v1 + x[2] * v2 + x[3] * v3,
+        c1 + x[4] * v0 + x[5] * v1 + x[6] * v2 + x[7] * v3,
+        c2 + x[8] * v0 + x[9] * v1 + x[10] * v2 + x[11] * v3,
+        c3 + x[12] * v0 + x[13] * v1 + x[14] * v2 + x[15] * v3,
+    )
+
+
+@njit(cache=True, inline="always")
+def _scaled_plus_identity(c: float, x: tuple) -> tuple:
+    """``c x + I`` for a row-major 4x4 tuple (the diagonal: ``c x_ii + 1``)."""
+    return (
+        c * x[0] + 1.0, c * x[1], c * x[2], c * x[3],
+        c * x[4], c * x[5] + 1.0, c * x[6], c * x[7],
+        c * x[8], c * x[9], c * x[10] + 1.0, c * x[11],
+        c * x[12], c * x[13], c * x[14], c * x[15] + 1.0,
+    )  # fmt: skip
+
+
+@njit(cache=True, inline="always")
+def _zoh4(a: np.ndarray, g: np.ndarray, dt: float, work: np.ndarray, m: int) -> None:
+    # _zoh_sized for n = 4, m = 1 or 2, on 16-tuples; same operations in the same order.
+    norm = 0.0
+    for i in range(4):
+        row = 0.0
+        for j in range(4):
+            row += abs(a[i, j])
+        norm = max(norm, row)
+    norm *= dt
+    s = 0
+    while norm > 0.5:
+        norm *= 0.5
+        s += 1
+    h = dt / (2.0**s)
+    ah = (
+        a[0, 0] * h, a[0, 1] * h, a[0, 2] * h, a[0, 3] * h,
+        a[1, 0] * h, a[1, 1] * h, a[1, 2] * h, a[1, 3] * h,
+        a[2, 0] * h, a[2, 1] * h, a[2, 2] * h, a[2, 3] * h,
+        a[3, 0] * h, a[3, 1] * h, a[3, 2] * h, a[3, 3] * h,
+    )  # fmt: skip
+    psi = (1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+    for k in range(_TAYLOR_ORDER, 0, -1):
+        psi = _scaled_plus_identity(1.0 / (k + 1.0), _mm4(ah, psi))
+    phi = _scaled_plus_identity(1.0, _mm4(ah, psi))
+    # Gamma's columns: (Psi G) h, then Gamma <- Gamma + Phi Gamma at each squaring.
+    g0 = _mv4(psi, g[0, 0], g[1, 0], g[2, 0], g[3, 0], 0.0, 0.0, 0.0, 0.0)
+    c0 = (g0[0] * h, g0[1] * h, g0[2] * h, g0[3] * h)
+    c1 = (0.0, 0.0, 0.0, 0.0)
+    if m == 2:
+        g1 = _mv4(psi, g[0, 1], g[1, 1], g[2, 1], g[3, 1], 0.0, 0.0, 0.0, 0.0)
+        c1 = (g1[0] * h, g1[1] * h, g1[2] * h, g1[3] * h)
+    for _ in range(s):
+        c0 = _mv4(phi, c0[0], c0[1], c0[2], c0[3], c0[0], c0[1], c0[2], c0[3])
+        if m == 2:
+            c1 = _mv4(phi, c1[0], c1[1], c1[2], c1[3], c1[0], c1[1], c1[2], c1[3])
+        phi = _mm4(phi, phi)
+    for i in range(16):
+        work[_W_PHI + i] = phi[i]
+    for i in range(4):
+        work[_W_GAM + 4 * i] = c0[i]
+        if m == 2:
+            work[_W_GAM + 4 * i + 1] = c1[i]
+
+
 @njit(cache=True, inline="always")
 def _zoh_sized(a: np.ndarray, g: np.ndarray, dt: float, work: np.ndarray, n: int, m: int) -> None:
     # Leaves Phi at work[_W_PHI:] and Gamma at work[_W_GAM:], row-major with stride 4.
     # All scratch is indexed flat: a reshaped view costs a runtime call and a
     # reference count per use, more than the arithmetic of these 4x4 products.
+    if n == 4 and (m == 1 or m == 2):
+        _zoh4(a, g, dt, work, m)
+        return
     norm = 0.0
     for i in range(n):
         row = 0.0
@@ -299,7 +396,7 @@ def _update_sized(
             cov[j, i] = acc
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FASTMATH)
 def kf_step(
     xhat: np.ndarray,
     cov: np.ndarray,
@@ -402,7 +499,7 @@ def fill_model_relative(xr: np.ndarray, p: np.ndarray, a: np.ndarray, g: np.ndar
     g[3, 0] = -1.0 / mu
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FASTMATH)
 def kf_step_road_free(
     xhat: np.ndarray,
     cov: np.ndarray,

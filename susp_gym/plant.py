@@ -30,6 +30,9 @@ from susp_gym.params import (
     QuarterCarParams,
 )
 
+# FMA contraction and reciprocal multiplication only: no flag that changes NaN or infinity handling.
+FASTMATH = {"contract", "arcp"}
+
 STATE_NAMES: tuple[str, ...] = ("z_s", "z_s_dot", "z_u", "z_u_dot")
 STATE_UNITS: tuple[str, ...] = ("m", "m/s", "m", "m/s")
 
@@ -170,7 +173,7 @@ def derivative(
     return v_s, (u - f_susp) / p[P_MS] + w_s, v_u, (f_susp - f_t - u) / p[P_MU] + w_u
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FASTMATH)
 def integrate_period(
     x: np.ndarray,
     u: float,

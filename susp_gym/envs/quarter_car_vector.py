@@ -250,8 +250,9 @@ class QuarterCarVectorEnv(VectorEnv):
         refill = np.flatnonzero(active & (self._noise_j >= NOISE_BLOCK))
         if refill.size:
             if self.config.noise:
+                # Drawn in place: the same numbers as standard_normal((NOISE_BLOCK, n_noise)), without a copy.
                 for i in refill:
-                    self._noise[i] = self._rngs[i].standard_normal((NOISE_BLOCK, self.config.n_noise))
+                    self._rngs[i].standard_normal(out=self._noise[i])
             self._noise_j[refill] = 0
         step = core.step_batch if self.num_envs >= PARALLEL_MIN_ENVS else core.step_batch_serial
         step(
@@ -268,7 +269,8 @@ class QuarterCarVectorEnv(VectorEnv):
         )
         st = self._st
         out = self._out.copy()
-        out[~active] = 0.0
+        if not active.all():
+            out[~active] = 0.0
         status = out[:, core.O_STATUS]
         if (status >= core.STATUS_PAST_END).any():
             # Unreachable through step(): episodes are cut at the end of the road.
