@@ -135,7 +135,7 @@ def _zoh4(a: np.ndarray, g: np.ndarray, dt: float, work: np.ndarray, m: int) -> 
         norm = max(norm, row)
     norm *= dt
     s = 0
-    while norm > 0.5:
+    while norm > 0.5 and s < 64:  # capped: an infinite norm (a diverged estimate) must not hang
         norm *= 0.5
         s += 1
     h = dt / (2.0**s)
@@ -185,7 +185,7 @@ def _zoh_sized(a: np.ndarray, g: np.ndarray, dt: float, work: np.ndarray, n: int
         norm = max(norm, row)
     norm *= dt
     s = 0
-    while norm > 0.5:
+    while norm > 0.5 and s < 64:  # capped: an infinite norm (a diverged estimate) must not hang
         norm *= 0.5
         s += 1
     h = dt / (2.0**s)
