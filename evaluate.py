@@ -18,6 +18,7 @@ same roads. The tables and figure titles name the road.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import sys
 from collections.abc import Callable
@@ -52,18 +53,35 @@ def resolve_policy(name: str) -> Callable[[gym.Env], Policy]:
         return lambda env: cls.from_env(env)
     # A trained agent (agents/trained/<name>.zip, or any model saved by train.py):
     # it sees the same observations; loading needs stable-baselines3 and torch.
-    if name in shipped_agents():
-        return lambda env: load_agent(name, env)
-    if name.endswith(".zip"):
-        if not Path(name).is_file():
+    if name in shipped_agents() or name.endswith(".zip"):
+        if name not in shipped_agents() and not Path(name).is_file():
             raise ValueError(f"no saved agent at {name!r}")
+        if not agents_available():
+            raise ValueError(f"cannot load {name!r}: {AGENTS_NEED}")
         return lambda env: load_agent(name, env)
     raise ValueError(f"unknown policy {name!r}; choose from {[*policy_names(), 'all']} or give a path to a model .zip")
 
 
+def agents_available() -> bool:
+    """Whether the trained agents can be loaded: they need the ``train`` extra (stable-baselines3, torch)."""
+    return all(importlib.util.find_spec(m) is not None for m in ("torch", "stable_baselines3"))
+
+
+AGENTS_NEED = "trained agents need torch and stable-baselines3: pip install -e '.[train]'"
+
+
 def parse_policies(text: str) -> list[str]:
-    """``all`` or a comma-separated list of names, in the given order, without repeats."""
-    names = policy_names() if text == "all" else [n.strip() for n in text.split(",") if n.strip()]
+    """``all`` or a comma-separated list of names, in the given order, without repeats.
+
+    ``all`` leaves the shipped agents out, with a note, when torch or stable-baselines3 is missing.
+    """
+    if text == "all":
+        names = policy_names()
+        if not agents_available() and shipped_agents():
+            print(f"note: skipping {', '.join(shipped_agents())}: {AGENTS_NEED}", file=sys.stderr)
+            names = list(CONTROLLERS)
+    else:
+        names = [n.strip() for n in text.split(",") if n.strip()]
     if not names:
         raise ValueError(f"--policy needs a name or 'all', got {text!r}")
     return list(dict.fromkeys(names))
