@@ -137,24 +137,19 @@ class TestModel:
 
 
 class TestIntegration:
-    @pytest.mark.parametrize("damper", ["printed", "odd"])
-    def test_passive_against_solve_ivp(self, params, damper):
+    @pytest.mark.parametrize(
+        ("damper", "force_seed"),
+        [("printed", None), ("odd", None), ("printed", 7)],
+        ids=["passive-printed", "passive-odd", "random-force"],
+    )
+    def test_against_solve_ivp(self, params, damper, force_seed):
+        # Passive car, and a seeded random force (+-2 kN) held over each period.
         p = params.replace(damper=damper)
         n = 1500
-        forces = np.zeros(n)
+        rng = None if force_seed is None else np.random.default_rng(force_seed)
+        forces = np.zeros(n) if rng is None else rng.uniform(-2000.0, 2000.0, n)
         ref_x, ref_acc = reference_solution(p, forces, n)
         x, acc = simulate(p, road_samples(n), forces, N_SUB, H)
-        for i in (0, 2):
-            err = np.max(np.abs(x[:, i] - ref_x[:, i])) / np.max(np.abs(ref_x[:, i]))
-            assert err < 0.005, f"state {i}: relative error {err:.2e}"
-        rms, rms_ref = np.sqrt(np.mean(acc**2)), np.sqrt(np.mean(ref_acc**2))
-        assert abs(rms / rms_ref - 1) < 0.005
-
-    def test_random_force_against_solve_ivp(self, params):
-        n = 1500
-        forces = np.random.default_rng(7).uniform(-2000.0, 2000.0, n)
-        ref_x, ref_acc = reference_solution(params, forces, n)
-        x, acc = simulate(params, road_samples(n), forces, N_SUB, H)
         for i in (0, 2):
             err = np.max(np.abs(x[:, i] - ref_x[:, i])) / np.max(np.abs(ref_x[:, i]))
             assert err < 0.005, f"state {i}: relative error {err:.2e}"

@@ -249,3 +249,22 @@ class EnvConfig:
         if unknown:
             raise ValueError(f"unknown keyword argument(s) {unknown}; allowed: {sorted(allowed)}")
         return cls(**kwargs)
+
+
+class ControllerInterface:
+    """What an env tells a controller about itself, shared by the single and the batched env.
+
+    A controller may read these (and ``dt``, ``max_force``), never the plant's state or true parameters.
+    """
+
+    config: EnvConfig
+
+    @property
+    def filter_mode(self) -> str:
+        """What the observation is: ``"known_road"`` (absolute state) or ``"road_free"`` (relative state)."""
+        return self.config.filter
+
+    @property
+    def nominal_params(self) -> QuarterCarParams:
+        """The model a controller may be designed on (not the plant's true parameters)."""
+        return self.config.nominal_params

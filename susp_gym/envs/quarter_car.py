@@ -9,7 +9,7 @@ import numpy as np
 from gymnasium import spaces
 
 from susp_gym import core
-from susp_gym.envs.config import DEFAULT_KF_P0, OBS_BOUND_POS, OBS_BOUND_VEL, EnvConfig
+from susp_gym.envs.config import DEFAULT_KF_P0, OBS_BOUND_POS, OBS_BOUND_VEL, ControllerInterface, EnvConfig
 from susp_gym.params import QuarterCarParams
 from susp_gym.road import Road
 
@@ -71,7 +71,7 @@ def sanitize_diverged(obs: np.ndarray, state: np.ndarray, out: np.ndarray) -> tu
     return obs, state, out
 
 
-class QuarterCarActiveEnv(gym.Env):
+class QuarterCarActiveEnv(ControllerInterface, gym.Env):
     """
     ## Description
 
@@ -275,16 +275,6 @@ class QuarterCarActiveEnv(gym.Env):
         self._zeros = np.zeros(4)
         self._n_steps = cfg.n_steps
         self._ready = False
-
-    @property
-    def filter_mode(self) -> str:
-        """What the observation is: ``"known_road"`` (absolute state) or ``"road_free"`` (relative state)."""
-        return self.config.filter
-
-    @property
-    def nominal_params(self) -> QuarterCarParams:
-        """The model a controller may be designed on (not the plant's true parameters)."""
-        return self.config.nominal_params
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None

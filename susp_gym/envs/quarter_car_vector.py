@@ -12,7 +12,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from susp_gym import core
-from susp_gym.envs.config import DEFAULT_KF_P0, EnvConfig
+from susp_gym.envs.config import DEFAULT_KF_P0, ControllerInterface, EnvConfig
 from susp_gym.envs.quarter_car import NOISE_BLOCK, OBS_HIGH, draw_episode, road_is_fixed, sanitize_diverged
 from susp_gym.params import QuarterCarParams
 
@@ -21,7 +21,7 @@ from susp_gym.params import QuarterCarParams
 PARALLEL_MIN_ENVS = 128
 
 
-class QuarterCarVectorEnv(VectorEnv):
+class QuarterCarVectorEnv(ControllerInterface, VectorEnv):
     """
     ## Description
 
@@ -146,16 +146,6 @@ class QuarterCarVectorEnv(VectorEnv):
         self._true_params: list[QuarterCarParams] = [cfg.params] * n
         self._rngs: list[np.random.Generator] | None = None
         self._prev_done = np.zeros(n, dtype=bool)
-
-    @property
-    def filter_mode(self) -> str:
-        """What the observations are: ``"known_road"`` (absolute states) or ``"road_free"`` (relative states)."""
-        return self.config.filter
-
-    @property
-    def nominal_params(self) -> QuarterCarParams:
-        """The model a controller may be designed on (not the plant's true parameters)."""
-        return self.config.nominal_params
 
     @property
     def true_params(self) -> list[QuarterCarParams]:
