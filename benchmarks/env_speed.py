@@ -13,8 +13,12 @@ Prints, measured in this one run:
   vectorization_mode="vector_entry_point")`` (noise and filter on, autoreset
   included) against Gymnasium's ``CartPoleVectorEnv`` at the same N; the ratio
   of rates (target: >= 1,000,000 steps/s at N = 1024);
+* the batch kernel alone (``core.step_batch_serial`` and ``core.step_batch``,
+  no Python around it), ns per car-step, min and median of 300 calls;
 * numba's first-call cost: import and first step in a fresh process with an
-  empty cache (compilation), and again with the cache filled (cached load).
+  empty cache (compilation), and again with the cache filled (cached load);
+* with ``--busy-core``, the batched pair again while another process keeps one
+  core busy (a shared machine): how the threading layer copes.
 
 Rounds alternate between the two envs of a pair and the median is reported, so
 that other load on the machine hits both alike; the load average is printed
@@ -143,6 +147,37 @@ def vector_env(num_envs: int, steps: int, rounds: int) -> dict[str, float]:
     }
 
 
+def kernel_alone(num_envs: int, calls: int) -> dict[str, float]:
+    """ns per car-step of the batch kernel alone (no Python around it), one thread and parallel.
+
+    The same cars (state after 100 steps of random forces) are stepped again and
+    again from the same state; min and median over ``calls`` calls.
+    """
+    from susp_gym import core
+
+    envs = gym.make_vec(susp_gym.ENV_ID, num_envs=num_envs, vectorization_mode="vector_entry_point")
+    e = envs.unwrapped
+    rng = np.random.default_rng(0)
+    envs.reset(seed=0)
+    a = rng.uniform(-0.3, 0.3, (num_envs, 1))
+    for _ in range(100):
+        envs.step(a)
+    st0, j0 = e._st.copy(), e._noise_j.copy()
+    actions, active = a.reshape(-1).copy(), np.ones(num_envs, dtype=bool)
+    result: dict[str, float] = {}
+    for name, kernel in (("serial", core.step_batch_serial), ("parallel", core.step_batch)):
+        times = []
+        for _ in range(calls):
+            e._st[:] = st0
+            e._noise_j[:] = j0
+            t0 = time.perf_counter()
+            kernel(e._st, e._cfg, e._roads, e._road_index, e._noise, e._noise_j, actions, active, e._out, e._work)
+            times.append(time.perf_counter() - t0)
+        result[f"{name}_min_ns"] = min(times) / num_envs * 1e9
+        result[f"{name}_median_ns"] = statistics.median(times) / num_envs * 1e9
+    return result
+
+
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--num-envs", type=int, default=1024, help="cars in the batched env (default 1024)")
@@ -151,6 +186,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--vector-steps", type=int, default=500, help="batched steps per round")
     parser.add_argument("--rounds", type=int, default=5, help="alternating rounds per pair (median reported)")
     parser.add_argument("--skip-first-call", action="store_true", help="skip the compile/cached-load measurement")
+    parser.add_argument(
+        "--busy-core", action="store_true", help="also measure the batched pair with one core kept busy by a process"
+    )
     parser.add_argument("--json", type=str, default=None, help="also write the results to this file")
     args = parser.parse_args(argv)
     if args.threads is not None:
@@ -159,7 +197,6 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "machine": {
             "cpus": os.cpu_count(),
             "numba_threads": numba.get_num_threads(),
-            "threading_layer": numba.config.THREADING_LAYER,
             "numba": numba.__version__,
             "gymnasium": gym.__version__,
             "load_average_before": os.getloadavg()[0],
@@ -169,9 +206,18 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         results["first_call"] = first_call_cost()
     results["single"] = single_env(args.single_steps, args.rounds)
     results["vector"] = vector_env(args.num_envs, args.vector_steps, args.rounds)
+    results["machine"]["threading_layer"] = numba.threading_layer()  # the layer numba loaded
+    results["kernel"] = kernel_alone(args.num_envs, 300)
+    if args.busy_core:
+        spinner = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+        try:
+            results["vector_busy_core"] = vector_env(args.num_envs, args.vector_steps, args.rounds)
+        finally:
+            spinner.kill()
+            spinner.wait()
     results["machine"]["load_average_after"] = os.getloadavg()[0]
 
-    m, s, v = results["machine"], results["single"], results["vector"]
+    m, s = results["machine"], results["single"]
     print(
         f"machine: {m['cpus']} CPUs, numba {m['numba']} with {m['numba_threads']} threads ({m['threading_layer']}), "
         f"gymnasium {m['gymnasium']}, "
@@ -187,12 +233,22 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         f"single env step: QuarterCarActive-v0 {s['quarter_car_us']:.2f} us, Pendulum-v1 {s['pendulum_us']:.2f} us, "
         f"ratio {s['ratio']:.2f} (target <= 1.0)"
     )
+    k = results["kernel"]
     print(
-        f"batched env, N = {v['num_envs']}: QuarterCarActive-v0 {v['quarter_car_steps_per_s']:,.0f} steps/s, "
-        f"CartPoleVectorEnv {v['cartpole_steps_per_s']:,.0f} steps/s, ratio {v['ratio']:.3f} "
-        f"(target >= 1,000,000 steps/s; best round {v['best_quarter_car_steps_per_s']:,.0f}); "
-        f"CPU time {v['quarter_car_cpu_us_per_step']:.2f} us per env-step over all threads"
+        f"batch kernel alone, N = {args.num_envs}, per car-step: one thread {k['serial_min_ns']:.0f} ns "
+        f"(median {k['serial_median_ns']:.0f}), parallel {k['parallel_min_ns']:.0f} ns "
+        f"(median {k['parallel_median_ns']:.0f})"
     )
+    for key, label in (("vector", "batched env"), ("vector_busy_core", "batched env, one core busy")):
+        if key not in results:
+            continue
+        v = results[key]
+        print(
+            f"{label}, N = {v['num_envs']}: QuarterCarActive-v0 {v['quarter_car_steps_per_s']:,.0f} steps/s, "
+            f"CartPoleVectorEnv {v['cartpole_steps_per_s']:,.0f} steps/s, ratio {v['ratio']:.3f} "
+            f"(target >= 1,000,000 steps/s; best round {v['best_quarter_car_steps_per_s']:,.0f}); "
+            f"CPU time {v['quarter_car_cpu_us_per_step']:.2f} us per env-step over all threads"
+        )
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(results, fh, indent=2)

@@ -1,21 +1,25 @@
 """One control step of the whole simulated loop, for one car or a batch.
 
-``step_kernel`` chains the pieces in the order a real loop runs them:
+:func:`step_block` chains the pieces in the order a real loop runs them:
 
 1. the commanded force ``u`` (held) goes through the actuator (ideal by default;
    optionally a first-order lag and a rate limit, resolved at every physics
    sub-step), and the actuator force and the road drive the plant over one
-   control period (:func:`susp_gym.plant.integrate_period`, RK4 sub-steps);
+   control period (RK4 sub-steps: :func:`susp_gym.plant.integrate_lanes` for a
+   block of cars at once, :func:`susp_gym.plant.integrate_period` for one);
 2. the sensors read ``y = H x + v`` at the end of the period (:mod:`susp_gym.sensors`),
    plus the body acceleration when the accelerometer is on;
 3. the Kalman filter predicts with ``[u, z_r]`` (known road, the paper's) or ``u``
    alone (road-free, relative coordinates) and updates with ``y`` (:mod:`susp_gym.kalman`);
 4. RSD, RTF, the reward (:mod:`susp_gym.reward`) and the end-of-episode flags.
 
-The single env calls it once per step; the batched env calls the very same
-function for each car in a parallel loop. Everything a car carries between steps
-lives in one float vector (layout ``S_*``) and everything fixed for an episode in
-another (layout ``C_*``), which keeps the kernel's call cheap.
+The single env calls it for its one car (a batch of one, through
+:func:`step_batch_serial`); the batched env calls the very same function for
+blocks of :data:`LANES` cars, in parallel (:func:`step_batch`). Everything a car
+carries between steps lives in one row of floats (layout ``S_*``) and everything
+fixed for an episode in another (layout ``C_*``); the per-car code reads them as
+scalars, because every numba array view it would create costs a reference count
+(about 12 ns, measured), which once took as long as the filter.
 """
 
 from __future__ import annotations
@@ -27,19 +31,30 @@ import numpy as np
 from numba import njit, prange
 
 from susp_gym.jit_cache import key_on_sources
-from susp_gym.kalman import KF_WORK_SIZE, kf_step, kf_step_road_free, kf_update_accelerometer
+from susp_gym.kalman import (
+    H_RELATIVE,
+    KF_WORK_SIZE,
+    kf_cycle,
+    kf_update_accelerometer,
+    model_known_road,
+    model_relative,
+)
 from susp_gym.params import N_PARAMS, P_G, P_KT, P_MS, P_MU, P_XR
-from susp_gym.plant import integrate_period
+from susp_gym.plant import FASTMATH, L_ACC, L_P, L_ROAD, L_U, L_W, L_X, integrate_lanes, integrate_period, lane_rows
 from susp_gym.reward import reward
 from susp_gym.sensors import H_MATRIX, measure
 
 # numba's threading layer for step_batch, unless the user chose one (NUMBA_THREADING_LAYER):
-# numba's own "workqueue". With GNU OpenMP (numba's first choice here) the batched
-# step ran 2-4x slower on a shared 2-core machine, its idle workers spinning against
-# the main thread (docs/PERFORMANCE.md), and OpenMP is not fork-safe (AsyncVectorEnv
-# forks). workqueue must not run parallel kernels from two Python threads at once.
+# "forksafe": TBB when the tbb package is installed (a dependency on x86-64), else on Linux
+# numba's own workqueue (never GNU OpenMP, which is not fork-safe: AsyncVectorEnv forks), on
+# macOS and Windows their fork-safe OpenMP or workqueue. Measured at N = 1024 on the 2-core
+# machine (docs/PERFORMANCE.md): TBB's work stealing runs the batched step on both cores and
+# falls back to about the one-thread speed when the other core is busy; workqueue gained
+# little over one thread (its sleeping workers wake late on this virtual machine), and must
+# not run parallel kernels from two Python threads at once; GNU OpenMP's statically split
+# loop ran at half the one-thread speed or less with one core busy.
 if numba.config.THREADING_LAYER == "default" and "NUMBA_THREADING_LAYER" not in os.environ:
-    numba.config.THREADING_LAYER = "workqueue"
+    numba.config.THREADING_LAYER = "forksafe"
 
 # Per-car state vector.
 S_X = 0  # true state x (4)
@@ -95,17 +110,20 @@ STATUS_BAD_ACTION = 4  # NaN or infinite action
 N_NOISE = 4  # standard normals per step: two sensor channels, two process-noise channels
 N_NOISE_ACC = 5  # with the accelerometer: one more channel, last (so the first four keep their streams)
 WORK_SIZE = KF_WORK_SIZE
+# The filters' output matrices as the row-major 8-tuples kf_cycle takes.
+_H_KNOWN = tuple(float(v) for v in H_MATRIX.ravel())
+_H_RELATIVE = tuple(float(v) for v in H_RELATIVE.ravel())
+
+# Cars per block of step_block: the RK4 loop over a block's cars vectorises from
+# about 16 (4 doubles per AVX2 register); a larger block adds little (a prototype took
+# 53 ns per car-period at 16 and 32, 70 at 64, 190 at 8, 340 one car at a time).
+LANES = 32
 
 
 @njit(cache=True, inline="always")
-def _out_of_bounds(v: np.ndarray, offset: int, bpos: float, bvel: float) -> bool:
+def _out_of_bounds(x0: float, x1: float, x2: float, x3: float, bpos: float, bvel: float) -> bool:
     # Written so that NaN compares as out of bounds.
-    return not (
-        abs(v[offset]) <= bpos
-        and abs(v[offset + 1]) <= bvel
-        and abs(v[offset + 2]) <= bpos
-        and abs(v[offset + 3]) <= bvel
-    )
+    return not (abs(x0) <= bpos and abs(x1) <= bvel and abs(x2) <= bpos and abs(x3) <= bvel)
 
 
 @njit(cache=True)
@@ -175,118 +193,184 @@ def _actuated_period(
     return acc + (f - mean) / p[P_MS], f
 
 
-@njit(cache=True)
-def step_kernel(
+@njit(cache=True, fastmath=FASTMATH)
+def _finish_step(
     st: np.ndarray,
     cfg: np.ndarray,
-    road: np.ndarray,
-    z: np.ndarray,
-    action: float,
+    roads: np.ndarray,
+    noise: np.ndarray,
+    i: int,
+    ri: int,
+    jn: int,
+    a: float,
+    acc: float,
+    force: float,
     out: np.ndarray,
     work: np.ndarray,
 ) -> None:
-    """Advance one car by one control period (see the module docstring).
-
-    Args:
-        st: Car state (S_SIZE,), updated in place.
-        cfg: Episode configuration (C_SIZE,).
-        road: Road heights every ``h / 2`` s from t = 0.
-        z: Standard-normal draws for this step (N_NOISE, or N_NOISE_ACC with the accelerometer).
-        action: Normalised force; clipped to [-1, 1] and scaled by ``cfg[C_FMAX]``.
-        out: Outputs (O_SIZE,), overwritten.
-        work: Scratch (WORK_SIZE,).
-    """
-    n_sub = int(cfg[C_NSUB])
-    k = int(st[S_K])
+    # Steps 2-4 of the module docstring for car i (road row ri, noise row jn), once its plant has
+    # moved over the period. Scalars and tuples rather than array views: a view costs a reference
+    # count, and this runs for every car at every step.
+    n_sub = int(cfg[i, C_NSUB])
+    k = int(st[i, S_K])
     i0 = 2 * n_sub * k
-    if not np.isfinite(action):
-        out[O_STATUS] = STATUS_BAD_ACTION
-        return
-    if i0 + 2 * n_sub >= road.shape[0]:
-        out[O_STATUS] = STATUS_PAST_END
-        return
-    a = min(1.0, max(-1.0, action))
-    u = a * cfg[C_FMAX]
-    x = st[S_X : S_X + 4]
-    xhat = st[S_XHAT : S_XHAT + 4]
-    cov = st[S_COV : S_COV + 16].reshape((4, 4))
-    p_true = cfg[C_P_TRUE : C_P_TRUE + N_PARAMS]
-    zr0 = road[i0]
-    w_s = cfg[C_PROC_STD] * z[2]
-    w_u = cfg[C_PROC_STD + 1] * z[3]
-    decay = cfg[C_ACT_DECAY]
-    rate = cfg[C_ACT_RATE]
-    if decay <= 0.0 and rate <= 0.0:
-        # Ideal actuator: the command acts over the whole period.
-        acc = integrate_period(x, u, road, i0, n_sub, cfg[C_H], w_s, w_u, p_true)
-        force = u
-    else:
-        acc, force = _actuated_period(x, u, st[S_FORCE], decay, rate, road, i0, n_sub, cfg[C_H], w_s, w_u, p_true)
-    st[S_FORCE] = force
-    zr1 = road[i0 + 2 * n_sub]
-    st[S_K] = k + 1
-    out[O_ACC] = acc
-    out[O_ZR] = zr1
-    out[O_FORCE] = force
-    bpos = cfg[C_BOUND_POS]
-    bvel = cfg[C_BOUND_VEL]
-    y = out[O_Y : O_Y + 2]
-    measure(x, H_MATRIX, cfg[C_SENSOR_STD : C_SENSOR_STD + 2], z, y)
-    r_acc = cfg[C_ACC_R]
-    y_acc = acc + cfg[C_ACC_STD] * z[4] if r_acc > 0.0 else 0.0
-    out[O_Y_ACC] = y_acc
+    u = a * cfg[i, C_FMAX]
+    x0, x1, x2, x3 = st[i, S_X], st[i, S_X + 1], st[i, S_X + 2], st[i, S_X + 3]
+    zr0 = roads[ri, i0]
+    zr1 = roads[ri, i0 + 2 * n_sub]
+    st[i, S_FORCE] = force
+    st[i, S_K] = k + 1
+    out[i, O_ACC] = acc
+    out[i, O_ZR] = zr1
+    out[i, O_FORCE] = force
+    bpos = cfg[i, C_BOUND_POS]
+    bvel = cfg[i, C_BOUND_VEL]
+    y0, y1 = measure(x0, x1, x2, x3, cfg[i, C_SENSOR_STD], cfg[i, C_SENSOR_STD + 1], noise[i, jn, 0], noise[i, jn, 1])
+    out[i, O_Y] = y0
+    out[i, O_Y + 1] = y1
+    r_acc = cfg[i, C_ACC_R]
+    y_acc = acc + cfg[i, C_ACC_STD] * noise[i, jn, 4] if r_acc > 0.0 else 0.0
+    out[i, O_Y_ACC] = y_acc
     status = STATUS_OK
-    if _out_of_bounds(st, S_X, bpos, bvel) or not np.isfinite(acc):
+    if _out_of_bounds(x0, x1, x2, x3, bpos, bvel) or not np.isfinite(acc):
         status = STATUS_DIVERGED
     else:
         # The filter knows the command u, not the actuator's force: a lag is unmodelled dynamics.
-        p_nom = cfg[C_P_NOM : C_P_NOM + N_PARAMS]
-        road_free = cfg[C_FILTER] > 0.5
+        p_nom = cfg[i, C_P_NOM : C_P_NOM + N_PARAMS]
+        road_free = cfg[i, C_FILTER] > 0.5
+        e0, e1, e2, e3 = st[i, S_XHAT], st[i, S_XHAT + 1], st[i, S_XHAT + 2], st[i, S_XHAT + 3]
         if road_free:
-            kf_step_road_free(
-                xhat, cov, u, y, cfg[C_DT], p_nom, cfg[C_KF_Q : C_KF_Q + 4], cfg[C_KF_R : C_KF_R + 2], work
-            )
+            am, g0, g1 = model_relative(e0, e1, e2, e3, p_nom)
+            hm = _H_RELATIVE
+            u1 = 0.0
         else:
-            kf_step(
-                xhat,
-                cov,
-                u,
-                zr0,
-                y,
-                cfg[C_DT],
-                p_nom,
-                cfg[C_KF_Q : C_KF_Q + 4],
-                cfg[C_KF_R : C_KF_R + 2],
-                H_MATRIX,
-                work,
-            )
+            am, g0, g1 = model_known_road(e0, e1, e2, e3, p_nom)
+            hm = _H_KNOWN
+            u1 = zr0
+        pc = (
+            st[i, S_COV], st[i, S_COV + 1], st[i, S_COV + 2], st[i, S_COV + 3],
+            st[i, S_COV + 4], st[i, S_COV + 5], st[i, S_COV + 6], st[i, S_COV + 7],
+            st[i, S_COV + 8], st[i, S_COV + 9], st[i, S_COV + 10], st[i, S_COV + 11],
+            st[i, S_COV + 12], st[i, S_COV + 13], st[i, S_COV + 14], st[i, S_COV + 15],
+        )  # fmt: skip
+        q = (cfg[i, C_KF_Q], cfg[i, C_KF_Q + 1], cfg[i, C_KF_Q + 2], cfg[i, C_KF_Q + 3])
+        xn, pn = kf_cycle(
+            (e0, e1, e2, e3), pc, am, g0, g1, u, u1, y0, y1, hm, cfg[i, C_DT], q, cfg[i, C_KF_R], cfg[i, C_KF_R + 1]
+        )
+        for r in range(4):
+            st[i, S_XHAT + r] = xn[r]
+        for r in range(16):
+            st[i, S_COV + r] = pn[r]
         if r_acc > 0.0:
-            kf_update_accelerometer(xhat, cov, y_acc, u, r_acc, p_nom, road_free, work)
-        if _out_of_bounds(st, S_XHAT, bpos, bvel):
+            xhat = st[i, S_XHAT : S_XHAT + 4]
+            cov = st[i, S_COV : S_COV + 16].reshape((4, 4))
+            kf_update_accelerometer(xhat, cov, y_acc, u, r_acc, p_nom, road_free, work[i])
+        if _out_of_bounds(st[i, S_XHAT], st[i, S_XHAT + 1], st[i, S_XHAT + 2], st[i, S_XHAT + 3], bpos, bvel):
             status = STATUS_DIVERGED
-    rsd = (x[0] - x[2]) / p_true[P_XR]
-    rtf = p_true[P_KT] * (x[2] - zr1) / ((p_true[P_MS] + p_true[P_MU]) * p_true[P_G])
-    out[O_RSD] = rsd
-    out[O_RTF] = rtf
-    out[O_REWARD] = reward(acc, rsd, rtf, a, cfg[C_RW : C_RW + 4])
-    if status == STATUS_OK and cfg[C_TRAVEL] > 0.5 and abs(rsd) >= 1.0:
+    c = C_P_TRUE
+    rsd = (x0 - x2) / cfg[i, c + P_XR]
+    rtf = cfg[i, c + P_KT] * (x2 - zr1) / ((cfg[i, c + P_MS] + cfg[i, c + P_MU]) * cfg[i, c + P_G])
+    out[i, O_RSD] = rsd
+    out[i, O_RTF] = rtf
+    w = (cfg[i, C_RW], cfg[i, C_RW + 1], cfg[i, C_RW + 2], cfg[i, C_RW + 3])
+    out[i, O_REWARD] = reward(acc, rsd, rtf, a, w)
+    if status == STATUS_OK and cfg[i, C_TRAVEL] > 0.5 and abs(rsd) >= 1.0:
         status = STATUS_TRAVEL
-    out[O_STATUS] = status
+    out[i, O_STATUS] = status
 
 
 @njit(cache=True)
-def step_kernel_block(
+def step_block(
     st: np.ndarray,
     cfg: np.ndarray,
-    road: np.ndarray,
+    roads: np.ndarray,
+    road_index: np.ndarray,
     noise: np.ndarray,
-    j: int,
-    action: float,
+    noise_j: np.ndarray,
+    actions: np.ndarray,
+    active: np.ndarray,
     out: np.ndarray,
     work: np.ndarray,
+    start: int,
+    stop: int,
 ) -> None:
-    """:func:`step_kernel` with the noise taken from row ``j`` of a pre-drawn block (saves a Python slice)."""
-    step_kernel(st, cfg, road, noise[j], action, out, work)
+    """Advance the active cars ``start .. stop - 1`` of a batch by one control period.
+
+    The one step kernel: the single env calls it for its one car, the batched
+    env for blocks of :data:`LANES` cars. Each car goes through the steps of the
+    module docstring. The plant's RK4 runs for all the block's cars at once
+    (:func:`susp_gym.plant.integrate_lanes`, vectorised across cars); a car
+    whose actuator has a lag or rate limit, or whose timing differs from the
+    block's first car, is integrated on its own (:func:`_actuated_period`,
+    :func:`susp_gym.plant.integrate_period`), with the same RK4 step.
+
+    Args: as :func:`step_batch`, plus the block's car range ``start:stop``.
+    """
+    first = start
+    while first < stop and not active[first]:
+        first += 1
+    if first == stop:
+        return
+    n_sub = int(cfg[first, C_NSUB])
+    h = cfg[first, C_H]
+    lanes = np.empty((lane_rows(n_sub), stop - start))
+    lane_car = np.empty(stop - start, dtype=np.int64)
+    n = 0
+    for i in range(start, stop):
+        if not active[i]:
+            continue
+        jn = noise_j[i]
+        noise_j[i] = jn + 1
+        ri = road_index[i]
+        action = actions[i]
+        ns = int(cfg[i, C_NSUB])
+        k = int(st[i, S_K])
+        if not np.isfinite(action):
+            out[i, O_STATUS] = STATUS_BAD_ACTION
+            continue
+        if 2 * ns * (k + 1) >= roads.shape[1]:
+            out[i, O_STATUS] = STATUS_PAST_END
+            continue
+        a = min(1.0, max(-1.0, action))
+        u = a * cfg[i, C_FMAX]
+        w_s = cfg[i, C_PROC_STD] * noise[i, jn, 2]
+        w_u = cfg[i, C_PROC_STD + 1] * noise[i, jn, 3]
+        i0 = 2 * ns * k
+        decay = cfg[i, C_ACT_DECAY]
+        rate = cfg[i, C_ACT_RATE]
+        ideal = decay <= 0.0 and rate <= 0.0
+        if ideal and ns == n_sub and cfg[i, C_H] == h:
+            # Ideal actuator: the command acts over the whole period. Into the lane block.
+            for r in range(4):
+                lanes[L_X + r, n] = st[i, S_X + r]
+            lanes[L_U, n] = u
+            lanes[L_W, n] = w_s
+            lanes[L_W + 1, n] = w_u
+            for r in range(N_PARAMS):
+                lanes[L_P + r, n] = cfg[i, C_P_TRUE + r]
+            for r in range(2 * n_sub + 1):
+                lanes[L_ROAD + r, n] = roads[ri, i0 + r]
+            lane_car[n] = i
+            n += 1
+            continue
+        x = st[i, S_X : S_X + 4]
+        p_true = cfg[i, C_P_TRUE : C_P_TRUE + N_PARAMS]
+        if ideal:
+            acc = integrate_period(x, u, roads[ri], i0, ns, cfg[i, C_H], w_s, w_u, p_true)
+            force = u
+        else:
+            acc, force = _actuated_period(
+                x, u, st[i, S_FORCE], decay, rate, roads[ri], i0, ns, cfg[i, C_H], w_s, w_u, p_true
+            )
+        _finish_step(st, cfg, roads, noise, i, ri, jn, a, acc, force, out, work)
+    integrate_lanes(lanes, n, n_sub, h)
+    for j in range(n):
+        i = lane_car[j]
+        for r in range(4):
+            st[i, S_X + r] = lanes[L_X + r, j]
+        a = min(1.0, max(-1.0, actions[i]))
+        u = a * cfg[i, C_FMAX]
+        _finish_step(st, cfg, roads, noise, i, road_index[i], noise_j[i] - 1, a, lanes[L_ACC, j], u, out, work)
 
 
 @njit(cache=True, parallel=True)
@@ -302,7 +386,7 @@ def step_batch(
     out: np.ndarray,
     work: np.ndarray,
 ) -> None:
-    """:func:`step_kernel` for every active car of a batch, in parallel.
+    """:func:`step_block` over every car of a batch, blocks of :data:`LANES` cars in parallel.
 
     Each car draws its noise from its own pre-drawn block, exactly as the single
     env does, so that car ``i`` of a batch seeded ``s`` and a single env seeded
@@ -315,13 +399,16 @@ def step_batch(
         road_index: (N,) int.
         noise: (N, B, N_NOISE) blocks of standard normals, one block per car.
         noise_j: (N,) int, the next row of each car's block; advanced for every car stepped.
-        actions: (N,) normalised forces.
+        actions: (N,) normalised forces; clipped to [-1, 1] and scaled by ``cfg[:, C_FMAX]``.
         active: (N,) bool; a car with ``False`` is left untouched (its ``out`` row too).
         out: (N, O_SIZE) outputs.
         work: (N, WORK_SIZE) scratch.
     """
-    for i in prange(st.shape[0]):
-        _step_car(st, cfg, roads, road_index, noise, noise_j, actions, active, out, work, i)
+    n = st.shape[0]
+    for b in prange((n + LANES - 1) // LANES):
+        step_block(
+            st, cfg, roads, road_index, noise, noise_j, actions, active, out, work, b * LANES, min(n, (b + 1) * LANES)
+        )
 
 
 @njit(cache=True)
@@ -338,27 +425,11 @@ def step_batch_serial(
     work: np.ndarray,
 ) -> None:
     """:func:`step_batch` on one thread: faster for small batches, where starting threads costs more than it saves."""
-    for i in range(st.shape[0]):
-        _step_car(st, cfg, roads, road_index, noise, noise_j, actions, active, out, work, i)
-
-
-@njit(cache=True, inline="always")
-def _step_car(
-    st: np.ndarray,
-    cfg: np.ndarray,
-    roads: np.ndarray,
-    road_index: np.ndarray,
-    noise: np.ndarray,
-    noise_j: np.ndarray,
-    actions: np.ndarray,
-    active: np.ndarray,
-    out: np.ndarray,
-    work: np.ndarray,
-    i: int,
-) -> None:
-    if active[i]:
-        step_kernel(st[i], cfg[i], roads[road_index[i]], noise[i, noise_j[i]], actions[i], out[i], work[i])
-        noise_j[i] += 1
+    n = st.shape[0]
+    for b in range((n + LANES - 1) // LANES):
+        step_block(
+            st, cfg, roads, road_index, noise, noise_j, actions, active, out, work, b * LANES, min(n, (b + 1) * LANES)
+        )
 
 
 @njit(cache=True)

@@ -2,7 +2,7 @@
 
 numba keys a cached function on the source of its own file only. A kernel that
 calls functions of other modules keeps its compiled copy of them: edit
-``kalman.py`` and the cached ``core.step_kernel`` still runs the old filter
+``kalman.py`` and the cached ``core.step_block`` still runs the old filter
 until ``core.py`` itself changes (this happened while speeding up the filter:
 the env ran the previous version, silently). :func:`key_on_sources` adds a
 hash of a set of source files to the cache key of every cached kernel of those

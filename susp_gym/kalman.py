@@ -19,11 +19,16 @@ The force and the road are known inputs of the predictor, exactly as in eq. (18)
 one on both sides, as a covariance propagation must. The Joseph form keeps P
 symmetric positive definite in floating point.
 
-The kernels are numba functions on small arrays so that the single and the
-batched env share them; :class:`KalmanFilter` wraps them for direct use.
+One cycle is :func:`kf_cycle`, a numba function on tuples that the single and
+the batched env both run (through :mod:`susp_gym.core`); :func:`kf_step` and
+:func:`kf_step_road_free` are its array forms, and :class:`KalmanFilter` wraps
+the known-road one for direct use. The ZOH is :func:`_zoh4`: balancing, scaling
+and squaring, Paterson-Stockmeyer for the series (docs/PERFORMANCE.md).
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from numba import njit
@@ -32,368 +37,359 @@ from susp_gym.params import P_BS, P_BSN, P_KS, P_KSN, P_KT, P_MS, P_MU, P_ODD, Q
 from susp_gym.plant import FASTMATH, secant_coefficients
 from susp_gym.sensors import H_MATRIX
 
-_TAYLOR_ORDER = 10  # with ||A dt / 2^s|| <= 0.5 the truncation error is below 1e-10
-N_WORK = 96  # floats of scratch zoh_discretize needs
+_TAYLOR_ORDER = 10  # with ||A dt / 2^s|| <= 0.5 the truncation error is below 1e-11
+# Psi = sum_k (A h)^k / (k+1)!, k = 0.._TAYLOR_ORDER: its coefficients 1 / (k+1)!.
+_PSI_COEF = tuple(1.0 / math.factorial(k + 1) for k in range(_TAYLOR_ORDER + 1))
+_BALANCE_SWEEPS = 2  # of Parlett-Reinsch: ||A_f dt|| from about 55 to about 1.3 (squarings 7 -> 2)
+KF_WORK_SIZE = 160  # floats of scratch kf_update_accelerometer needs
 
-# Offsets of the scratch blocks in ``work`` (4x4 blocks row-major with stride 4 unless noted).
-_W_AH, _W_PSI, _W_TMP, _W_GTMP = 0, 16, 32, 48  # zoh_discretize
-_W_PHI, _W_GAM = 64, 80  # its results, read by kf_predict
-_W_PTMP, _W_XN = 96, 112  # kf_predict: Phi P, the new estimate (4)
-_W_PH, _W_KG, _W_IKH, _W_UTMP = 64, 72, 80, 96  # kf_update: P H^T and K (stride 2), I - K H, a product
-
-
-@njit(cache=True)
-def zoh_discretize(a: np.ndarray, g: np.ndarray, dt: float, phi: np.ndarray, gam: np.ndarray, work: np.ndarray) -> None:
-    """Zero-order-hold discretisation ``(Phi, Gamma)`` of ``x' = A x + G u`` over ``dt``.
-
-    Scaling and squaring on the block matrix ``[[A, G], [0, 0]]``, carried as its
-    two blocks: ``Psi = sum_k (A h)^k / (k+1)!``, ``Phi = I + A h Psi``,
-    ``Gamma = Psi G h``, then ``s`` squarings ``(Phi, Gamma) <- (Phi^2, Phi Gamma + Gamma)``.
-
-    Args:
-        a: (n, n) continuous state matrix, n <= 4.
-        g: (n, m) continuous input matrix, m <= 4.
-        dt: Sample time, s.
-        phi: (n, n) output.
-        gam: (n, m) output.
-        work: Scratch of at least ``N_WORK`` floats.
-    """
-    n = a.shape[0]
-    m = g.shape[1]
-    # The filters' sizes get loops with constant bounds, which the compiler
-    # unrolls (about twice as fast); same operations in the same order.
-    if n == 4 and m == 2:
-        _zoh_sized(a, g, dt, work, 4, 2)
-    elif n == 4 and m == 1:
-        _zoh_sized(a, g, dt, work, 4, 1)
-    else:
-        _zoh_sized(a, g, dt, work, n, m)
-    for i in range(n):
-        for j in range(n):
-            phi[i, j] = work[_W_PHI + 4 * i + j]
-        for j in range(m):
-            gam[i, j] = work[_W_GAM + 4 * i + j]
+# The kernels carry 4-vectors as 4-tuples and 4x4 matrices as row-major 16-tuples:
+# numba keeps them in registers and creates no array views, each of which costs a
+# reference count (about 12 ns) on the per-car path of the batched env.
 
 
-# 4x4 matrices as 16-tuples (row-major): numba keeps them in registers, where the
-# flat scratch of the general path is reloaded after every store (it may alias ``a``
-# and ``g``). Every sum starts from 0.0 and adds the terms in the general loops'
-# order, so both paths give the same bits.
 @njit(cache=True, inline="always")
 def _mm4(x: tuple, y: tuple) -> tuple:
-    """``x @ y`` of two row-major 4x4 tuples, summed as ``((((0 + x_i0 y_0j) + x_i1 y_1j) + ...)``."""
+    """``x @ y`` of two row-major 4x4 tuples."""
     return (
-        0.0 + x[0] * y[0] + x[1] * y[4] + x[2] * y[8] + x[3] * y[12],
-        0.0 + x[0] * y[1] + x[1] * y[5] + x[2] * y[9] + x[3] * y[13],
-        0.0 + x[0] * y[2] + x[1] * y[6] + x[2] * y[10] + x[3] * y[14],
-        0.0 + x[0] * y[3] + x[1] * y[7] + x[2] * y[11] + x[3] * y[15],
-        0.0 + x[4] * y[0] + x[5] * y[4] + x[6] * y[8] + x[7] * y[12],
-        0.0 + x[4] * y[1] + x[5] * y[5] + x[6] * y[9] + x[7] * y[13],
-        0.0 + x[4] * y[2] + x[5] * y[6] + x[6] * y[10] + x[7] * y[14],
-        0.0 + x[4] * y[3] + x[5] * y[7] + x[6] * y[11] + x[7] * y[15],
-        0.0 + x[8] * y[0] + x[9] * y[4] + x[10] * y[8] + x[11] * y[12],
-        0.0 + x[8] * y[1] + x[9] * y[5] + x[10] * y[9] + x[11] * y[13],
-        0.0 + x[8] * y[2] + x[9] * y[6] + x[10] * y[10] + x[11] * y[14],
-        0.0 + x[8] * y[3] + x[9] * y[7] + x[10] * y[11] + x[11] * y[15],
-        0.0 + x[12] * y[0] + x[13] * y[4] + x[14] * y[8] + x[15] * y[12],
-        0.0 + x[12] * y[1] + x[13] * y[5] + x[14] * y[9] + x[15] * y[13],
-        0.0 + x[12] * y[2] + x[13] * y[6] + x[14] * y[10] + x[15] * y[14],
-        0.0 + x[12] * y[3] + x[13] * y[7] + x[14] * y[11] + x[15] * y[15],
+        x[0] * y[0] + x[1] * y[4] + x[2] * y[8] + x[3] * y[12],
+        x[0] * y[1] + x[1] * y[5] + x[2] * y[9] + x[3] * y[13],
+        x[0] * y[2] + x[1] * y[6] + x[2] * y[10] + x[3] * y[14],
+        x[0] * y[3] + x[1] * y[7] + x[2] * y[11] + x[3] * y[15],
+        x[4] * y[0] + x[5] * y[4] + x[6] * y[8] + x[7] * y[12],
+        x[4] * y[1] + x[5] * y[5] + x[6] * y[9] + x[7] * y[13],
+        x[4] * y[2] + x[5] * y[6] + x[6] * y[10] + x[7] * y[14],
+        x[4] * y[3] + x[5] * y[7] + x[6] * y[11] + x[7] * y[15],
+        x[8] * y[0] + x[9] * y[4] + x[10] * y[8] + x[11] * y[12],
+        x[8] * y[1] + x[9] * y[5] + x[10] * y[9] + x[11] * y[13],
+        x[8] * y[2] + x[9] * y[6] + x[10] * y[10] + x[11] * y[14],
+        x[8] * y[3] + x[9] * y[7] + x[10] * y[11] + x[11] * y[15],
+        x[12] * y[0] + x[13] * y[4] + x[14] * y[8] + x[15] * y[12],
+        x[12] * y[1] + x[13] * y[5] + x[14] * y[9] + x[15] * y[13],
+        x[12] * y[2] + x[13] * y[6] + x[14] * y[10] + x[15] * y[14],
+        x[12] * y[3] + x[13] * y[7] + x[14] * y[11] + x[15] * y[15],
     )
 
 
 @njit(cache=True, inline="always")
-def _mv4(x: tuple, v0: float, v1: float, v2: float, v3: float, c0: float, c1: float, c2: float, c3: float) -> tuple:
-    """``c + x @ v`` for a row-major 4x4 tuple, summed as ``((((c_i + x_i0 v_0) + x_i1 v_1) + ...)``."""
+def _mmt4(x: tuple, y: tuple) -> tuple:
+    """``x @ y.T`` of two row-major 4x4 tuples."""
     return (
-        c0 + x[0] * v0 + x[1] * v1 + x[2] * v2 + x[3] * v3,
-        c1 + x[4] * v0 + x[5] * v1 + x[6] * v2 + x[7] * v3,
-        c2 + x[8] * v0 + x[9] * v1 + x[10] * v2 + x[11] * v3,
-        c3 + x[12] * v0 + x[13] * v1 + x[14] * v2 + x[15] * v3,
+        x[0] * y[0] + x[1] * y[1] + x[2] * y[2] + x[3] * y[3],
+        x[0] * y[4] + x[1] * y[5] + x[2] * y[6] + x[3] * y[7],
+        x[0] * y[8] + x[1] * y[9] + x[2] * y[10] + x[3] * y[11],
+        x[0] * y[12] + x[1] * y[13] + x[2] * y[14] + x[3] * y[15],
+        x[4] * y[0] + x[5] * y[1] + x[6] * y[2] + x[7] * y[3],
+        x[4] * y[4] + x[5] * y[5] + x[6] * y[6] + x[7] * y[7],
+        x[4] * y[8] + x[5] * y[9] + x[6] * y[10] + x[7] * y[11],
+        x[4] * y[12] + x[5] * y[13] + x[6] * y[14] + x[7] * y[15],
+        x[8] * y[0] + x[9] * y[1] + x[10] * y[2] + x[11] * y[3],
+        x[8] * y[4] + x[9] * y[5] + x[10] * y[6] + x[11] * y[7],
+        x[8] * y[8] + x[9] * y[9] + x[10] * y[10] + x[11] * y[11],
+        x[8] * y[12] + x[9] * y[13] + x[10] * y[14] + x[11] * y[15],
+        x[12] * y[0] + x[13] * y[1] + x[14] * y[2] + x[15] * y[3],
+        x[12] * y[4] + x[13] * y[5] + x[14] * y[6] + x[15] * y[7],
+        x[12] * y[8] + x[13] * y[9] + x[14] * y[10] + x[15] * y[11],
+        x[12] * y[12] + x[13] * y[13] + x[14] * y[14] + x[15] * y[15],
     )
 
 
 @njit(cache=True, inline="always")
-def _scaled_plus_identity(c: float, x: tuple) -> tuple:
-    """``c x + I`` for a row-major 4x4 tuple (the diagonal: ``c x_ii + 1``)."""
+def _mv4(x: tuple, v0: float, v1: float, v2: float, v3: float) -> tuple:
+    """``x @ v`` for a row-major 4x4 tuple."""
     return (
-        c * x[0] + 1.0, c * x[1], c * x[2], c * x[3],
-        c * x[4], c * x[5] + 1.0, c * x[6], c * x[7],
-        c * x[8], c * x[9], c * x[10] + 1.0, c * x[11],
-        c * x[12], c * x[13], c * x[14], c * x[15] + 1.0,
+        x[0] * v0 + x[1] * v1 + x[2] * v2 + x[3] * v3,
+        x[4] * v0 + x[5] * v1 + x[6] * v2 + x[7] * v3,
+        x[8] * v0 + x[9] * v1 + x[10] * v2 + x[11] * v3,
+        x[12] * v0 + x[13] * v1 + x[14] * v2 + x[15] * v3,
+    )
+
+
+@njit(cache=True, inline="always")
+def _poly2(c0: float, c1: float, c2: float, x: tuple, x2: tuple, y: tuple) -> tuple:
+    """``c0 I + c1 x + c2 x2 + y`` for row-major 4x4 tuples."""
+    return (
+        c0 + c1 * x[0] + c2 * x2[0] + y[0], c1 * x[1] + c2 * x2[1] + y[1],
+        c1 * x[2] + c2 * x2[2] + y[2], c1 * x[3] + c2 * x2[3] + y[3],
+        c1 * x[4] + c2 * x2[4] + y[4], c0 + c1 * x[5] + c2 * x2[5] + y[5],
+        c1 * x[6] + c2 * x2[6] + y[6], c1 * x[7] + c2 * x2[7] + y[7],
+        c1 * x[8] + c2 * x2[8] + y[8], c1 * x[9] + c2 * x2[9] + y[9],
+        c0 + c1 * x[10] + c2 * x2[10] + y[10], c1 * x[11] + c2 * x2[11] + y[11],
+        c1 * x[12] + c2 * x2[12] + y[12], c1 * x[13] + c2 * x2[13] + y[13],
+        c1 * x[14] + c2 * x2[14] + y[14], c0 + c1 * x[15] + c2 * x2[15] + y[15],
+    )  # fmt: skip
+
+
+_ZERO16 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+_ZERO4 = (0.0, 0.0, 0.0, 0.0)
+
+
+@njit(cache=True, inline="always")
+def _rescale(b: tuple, i: int, f: float) -> tuple:
+    # D^-1 B D for D = I except D_ii = f (a power of two: exact).
+    g = 1.0 / f
+    r0, r1, r2, r3 = (g if i == 0 else 1.0), (g if i == 1 else 1.0), (g if i == 2 else 1.0), (g if i == 3 else 1.0)
+    c0, c1, c2, c3 = (f if i == 0 else 1.0), (f if i == 1 else 1.0), (f if i == 2 else 1.0), (f if i == 3 else 1.0)
+    return (
+        b[0] * r0 * c0, b[1] * r0 * c1, b[2] * r0 * c2, b[3] * r0 * c3,
+        b[4] * r1 * c0, b[5] * r1 * c1, b[6] * r1 * c2, b[7] * r1 * c3,
+        b[8] * r2 * c0, b[9] * r2 * c1, b[10] * r2 * c2, b[11] * r2 * c3,
+        b[12] * r3 * c0, b[13] * r3 * c1, b[14] * r3 * c2, b[15] * r3 * c3,
     )  # fmt: skip
 
 
 @njit(cache=True, inline="always")
-def _zoh4(a: np.ndarray, g: np.ndarray, dt: float, work: np.ndarray, m: int) -> None:
-    # _zoh_sized for n = 4, m = 1 or 2, on 16-tuples; same operations in the same order.
+def _zoh4(a: tuple, g0: tuple, g1: tuple, dt: float) -> tuple:
+    """``(Phi, Gamma_0, Gamma_1)`` of ``x' = A x + [g0, g1] u`` over ``dt``, on tuples.
+
+    1. Balance: ``B = D^-1 A D`` with ``D`` diagonal of powers of two (Parlett-
+       Reinsch, as LAPACK's gebal; exact in floating point). The suspension's
+       ``A_f dt`` has a norm near 55 from the tire stiffness over the wheel
+       mass but a spectral radius near 0.7; balanced, its norm is near 1.3.
+    2. Scale: ``h = dt / 2^s`` with ``||B h|| <= 0.5``.
+    3. ``Psi = sum_k (B h)^k / (k+1)!`` to ``k = 10``, by Paterson-Stockmeyer
+       (5 products instead of Horner's 10); ``Phi = I + B h Psi``,
+       ``Gamma = Psi D^-1 G h``.
+    4. Square ``s`` times: ``(Phi, Gamma) <- (Phi^2, Phi Gamma + Gamma)``.
+    5. Undo the balancing: ``Phi <- D Phi D^-1``, ``Gamma <- D Gamma``.
+    """
+    b = a
+    d = (1.0, 1.0, 1.0, 1.0)
+    for _ in range(_BALANCE_SWEEPS):
+        for i in range(4):
+            diag = abs(b[5 * i])
+            col = abs(b[i]) + abs(b[4 + i]) + abs(b[8 + i]) + abs(b[12 + i]) - diag
+            row = abs(b[4 * i]) + abs(b[4 * i + 1]) + abs(b[4 * i + 2]) + abs(b[4 * i + 3]) - diag
+            # Written so that NaN and infinity skip: a diverged estimate must not hang or overflow here.
+            if 0.0 < col < np.inf and 0.0 < row < np.inf:
+                # A power of two near sqrt(row / col), from the exponents: row / col itself may overflow.
+                f = math.ldexp(1.0, (math.frexp(row)[1] - math.frexp(col)[1]) // 2)
+                if f != 1.0:
+                    b = _rescale(b, i, f)
+                    d = (
+                        d[0] * (f if i == 0 else 1.0), d[1] * (f if i == 1 else 1.0),
+                        d[2] * (f if i == 2 else 1.0), d[3] * (f if i == 3 else 1.0),
+                    )  # fmt: skip
     norm = 0.0
     for i in range(4):
-        row = 0.0
-        for j in range(4):
-            row += abs(a[i, j])
-        norm = max(norm, row)
+        norm = max(norm, abs(b[4 * i]) + abs(b[4 * i + 1]) + abs(b[4 * i + 2]) + abs(b[4 * i + 3]))
     norm *= dt
     s = 0
     while norm > 0.5 and s < 64:  # capped: an infinite norm (a diverged estimate) must not hang
         norm *= 0.5
         s += 1
     h = dt / (2.0**s)
-    ah = (
-        a[0, 0] * h, a[0, 1] * h, a[0, 2] * h, a[0, 3] * h,
-        a[1, 0] * h, a[1, 1] * h, a[1, 2] * h, a[1, 3] * h,
-        a[2, 0] * h, a[2, 1] * h, a[2, 2] * h, a[2, 3] * h,
-        a[3, 0] * h, a[3, 1] * h, a[3, 2] * h, a[3, 3] * h,
+    x = (
+        b[0] * h, b[1] * h, b[2] * h, b[3] * h, b[4] * h, b[5] * h, b[6] * h, b[7] * h,
+        b[8] * h, b[9] * h, b[10] * h, b[11] * h, b[12] * h, b[13] * h, b[14] * h, b[15] * h,
     )  # fmt: skip
-    psi = (1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0)
-    for k in range(_TAYLOR_ORDER, 0, -1):
-        psi = _scaled_plus_identity(1.0 / (k + 1.0), _mm4(ah, psi))
-    phi = _scaled_plus_identity(1.0, _mm4(ah, psi))
-    # Gamma's columns: (Psi G) h, then Gamma <- Gamma + Phi Gamma at each squaring.
-    g0 = _mv4(psi, g[0, 0], g[1, 0], g[2, 0], g[3, 0], 0.0, 0.0, 0.0, 0.0)
-    c0 = (g0[0] * h, g0[1] * h, g0[2] * h, g0[3] * h)
-    c1 = (0.0, 0.0, 0.0, 0.0)
-    if m == 2:
-        g1 = _mv4(psi, g[0, 1], g[1, 1], g[2, 1], g[3, 1], 0.0, 0.0, 0.0, 0.0)
-        c1 = (g1[0] * h, g1[1] * h, g1[2] * h, g1[3] * h)
+    c = _PSI_COEF
+    x2 = _mm4(x, x)
+    x3 = _mm4(x2, x)
+    # Psi = C0 + X^3 (C1 + X^3 (C2 + X^3 C3)), C_j = c_3j I + c_3j+1 X + c_3j+2 X^2 (c_11 = 0).
+    t = _poly2(c[9], c[10], 0.0, x, x2, _ZERO16)
+    t = _poly2(c[6], c[7], c[8], x, x2, _mm4(x3, t))
+    t = _poly2(c[3], c[4], c[5], x, x2, _mm4(x3, t))
+    psi = _poly2(c[0], c[1], c[2], x, x2, _mm4(x3, t))
+    phi = _poly2(1.0, 0.0, 0.0, x, x2, _mm4(x, psi))
+    d0, d1, d2, d3 = d
+    v0 = _mv4(psi, g0[0] / d0, g0[1] / d1, g0[2] / d2, g0[3] / d3)
+    v1 = _mv4(psi, g1[0] / d0, g1[1] / d1, g1[2] / d2, g1[3] / d3)
+    v0 = (v0[0] * h, v0[1] * h, v0[2] * h, v0[3] * h)
+    v1 = (v1[0] * h, v1[1] * h, v1[2] * h, v1[3] * h)
     for _ in range(s):
-        c0 = _mv4(phi, c0[0], c0[1], c0[2], c0[3], c0[0], c0[1], c0[2], c0[3])
-        if m == 2:
-            c1 = _mv4(phi, c1[0], c1[1], c1[2], c1[3], c1[0], c1[1], c1[2], c1[3])
+        p0 = _mv4(phi, v0[0], v0[1], v0[2], v0[3])
+        p1 = _mv4(phi, v1[0], v1[1], v1[2], v1[3])
+        v0 = (v0[0] + p0[0], v0[1] + p0[1], v0[2] + p0[2], v0[3] + p0[3])
+        v1 = (v1[0] + p1[0], v1[1] + p1[1], v1[2] + p1[2], v1[3] + p1[3])
         phi = _mm4(phi, phi)
-    for i in range(16):
-        work[_W_PHI + i] = phi[i]
-    for i in range(4):
-        work[_W_GAM + 4 * i] = c0[i]
-        if m == 2:
-            work[_W_GAM + 4 * i + 1] = c1[i]
+    phi = (
+        phi[0], d0 * phi[1] / d1, d0 * phi[2] / d2, d0 * phi[3] / d3,
+        d1 * phi[4] / d0, phi[5], d1 * phi[6] / d2, d1 * phi[7] / d3,
+        d2 * phi[8] / d0, d2 * phi[9] / d1, phi[10], d2 * phi[11] / d3,
+        d3 * phi[12] / d0, d3 * phi[13] / d1, d3 * phi[14] / d2, phi[15],
+    )  # fmt: skip
+    return phi, (d0 * v0[0], d1 * v0[1], d2 * v0[2], d3 * v0[3]), (d0 * v1[0], d1 * v1[1], d2 * v1[2], d3 * v1[3])
 
 
 @njit(cache=True, inline="always")
-def _zoh_sized(a: np.ndarray, g: np.ndarray, dt: float, work: np.ndarray, n: int, m: int) -> None:
-    # Leaves Phi at work[_W_PHI:] and Gamma at work[_W_GAM:], row-major with stride 4.
-    # All scratch is indexed flat: a reshaped view costs a runtime call and a
-    # reference count per use, more than the arithmetic of these 4x4 products.
-    if n == 4 and (m == 1 or m == 2):
-        _zoh4(a, g, dt, work, m)
-        return
-    norm = 0.0
-    for i in range(n):
-        row = 0.0
-        for j in range(n):
-            row += abs(a[i, j])
-        norm = max(norm, row)
-    norm *= dt
-    s = 0
-    while norm > 0.5 and s < 64:  # capped: an infinite norm (a diverged estimate) must not hang
-        norm *= 0.5
-        s += 1
-    h = dt / (2.0**s)
-    for i in range(n):
-        for j in range(n):
-            work[_W_AH + 4 * i + j] = a[i, j] * h
-            work[_W_PSI + 4 * i + j] = 0.0
-        work[_W_PSI + 4 * i + i] = 1.0
-    # Horner: Psi = I + Ah/2 (I + Ah/3 (... (I + Ah/(N+1))))
-    for k in range(_TAYLOR_ORDER, 0, -1):
-        c = 1.0 / (k + 1.0)
-        for i in range(n):
-            for j in range(n):
-                acc = 0.0
-                for r in range(n):
-                    acc += work[_W_AH + 4 * i + r] * work[_W_PSI + 4 * r + j]
-                work[_W_TMP + 4 * i + j] = c * acc
-        for i in range(n):
-            for j in range(n):
-                work[_W_PSI + 4 * i + j] = work[_W_TMP + 4 * i + j]
-            work[_W_PSI + 4 * i + i] += 1.0
-    for i in range(n):
-        for j in range(n):
-            acc = 0.0
-            for r in range(n):
-                acc += work[_W_AH + 4 * i + r] * work[_W_PSI + 4 * r + j]
-            work[_W_PHI + 4 * i + j] = acc
-        work[_W_PHI + 4 * i + i] += 1.0
-        for j in range(m):
-            acc = 0.0
-            for r in range(n):
-                acc += work[_W_PSI + 4 * i + r] * g[r, j]
-            work[_W_GAM + 4 * i + j] = acc * h
-    for _ in range(s):
-        for i in range(n):
-            for j in range(m):
-                acc = work[_W_GAM + 4 * i + j]
-                for r in range(n):
-                    acc += work[_W_PHI + 4 * i + r] * work[_W_GAM + 4 * r + j]
-                work[_W_GTMP + 4 * i + j] = acc
-        for i in range(n):
-            for j in range(n):
-                acc = 0.0
-                for r in range(n):
-                    acc += work[_W_PHI + 4 * i + r] * work[_W_PHI + 4 * r + j]
-                work[_W_TMP + 4 * i + j] = acc
-        for i in range(n):
-            for j in range(n):
-                work[_W_PHI + 4 * i + j] = work[_W_TMP + 4 * i + j]
-            for j in range(m):
-                work[_W_GAM + 4 * i + j] = work[_W_GTMP + 4 * i + j]
+def _matrix(a: np.ndarray) -> tuple:
+    return (
+        a[0, 0], a[0, 1], a[0, 2], a[0, 3], a[1, 0], a[1, 1], a[1, 2], a[1, 3],
+        a[2, 0], a[2, 1], a[2, 2], a[2, 3], a[3, 0], a[3, 1], a[3, 2], a[3, 3],
+    )  # fmt: skip
+
+
+@njit(cache=True, inline="always")
+def _store_matrix(m: tuple, a: np.ndarray) -> None:
+    for i in range(4):
+        for j in range(4):
+            a[i, j] = m[4 * i + j]
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def zoh_discretize(a: np.ndarray, g: np.ndarray, dt: float, phi: np.ndarray, gam: np.ndarray) -> None:
+    """Zero-order-hold discretisation ``(Phi, Gamma)`` of ``x' = A x + G u`` over ``dt``.
+
+    The filters' discretisation (:func:`_zoh4`), on arrays.
+
+    Args:
+        a: (4, 4) continuous state matrix.
+        g: (4, m) continuous input matrix, m = 1 or 2.
+        dt: Sample time, s.
+        phi: (4, 4) output.
+        gam: (4, m) output.
+    """
+    m = g.shape[1]
+    if a.shape[0] != 4 or a.shape[1] != 4 or g.shape[0] != 4 or m < 1 or m > 2:
+        raise ValueError("zoh_discretize takes A of shape (4, 4) and G of shape (4, 1) or (4, 2)")
+    g0 = (g[0, 0], g[1, 0], g[2, 0], g[3, 0])
+    g1 = (g[0, m - 1], g[1, m - 1], g[2, m - 1], g[3, m - 1]) if m == 2 else _ZERO4
+    ph, c0, c1 = _zoh4(_matrix(a), g0, g1, dt)
+    _store_matrix(ph, phi)
+    for i in range(4):
+        gam[i, 0] = c0[i]
+        if m == 2:
+            gam[i, 1] = c1[i]
+
+
+@njit(cache=True, inline="always")
+def model_known_road(x0: float, x1: float, x2: float, x3: float, p: np.ndarray) -> tuple:
+    """``(A_f(x_hat), B_f, E)`` of eq. (15) as tuples, for packed params ``p``."""
+    k, b = secant_coefficients(x0 - x2, x1 - x3, p)
+    ms = p[P_MS]
+    mu = p[P_MU]
+    kt = p[P_KT]
+    a = (
+        0.0, 1.0, 0.0, 0.0,
+        -k / ms, -b / ms, k / ms, b / ms,
+        0.0, 0.0, 0.0, 1.0,
+        k / mu, b / mu, -(k + kt) / mu, -b / mu,
+    )  # fmt: skip
+    return a, (0.0, 1.0 / ms, 0.0, -1.0 / mu), (0.0, 0.0, 0.0, kt / mu)
 
 
 @njit(cache=True)
 def fill_model(xhat: np.ndarray, p: np.ndarray, a: np.ndarray, g: np.ndarray) -> None:
     """Write ``A_f(x_hat)`` (4, 4) and ``G = [B_f, E]`` (4, 2) of eq. (15) for packed params ``p``."""
-    d = xhat[0] - xhat[2]
-    v = xhat[1] - xhat[3]
-    k, b = secant_coefficients(d, v, p)
-    ms = p[P_MS]
-    mu = p[P_MU]
-    kt = p[P_KT]
+    am, b_f, e = model_known_road(xhat[0], xhat[1], xhat[2], xhat[3], p)
+    _store_matrix(am, a)
     for i in range(4):
-        for j in range(4):
-            a[i, j] = 0.0
-    a[0, 1] = 1.0
-    a[1, 0] = -k / ms
-    a[1, 1] = -b / ms
-    a[1, 2] = k / ms
-    a[1, 3] = b / ms
-    a[2, 3] = 1.0
-    a[3, 0] = k / mu
-    a[3, 1] = b / mu
-    a[3, 2] = -(k + kt) / mu
-    a[3, 3] = -b / mu
-    for i in range(4):
-        g[i, 0] = 0.0
-        g[i, 1] = 0.0
-    g[1, 0] = 1.0 / ms
-    g[3, 0] = -1.0 / mu
-    g[3, 1] = kt / mu
-
-
-@njit(cache=True)
-def kf_predict(
-    xhat: np.ndarray,
-    cov: np.ndarray,
-    a: np.ndarray,
-    g: np.ndarray,
-    inputs: np.ndarray,
-    dt: float,
-    q: np.ndarray,
-    work: np.ndarray,
-) -> None:
-    """Time update in place: ``x <- Phi x + Gamma u~``, ``P <- Phi P Phi^T + diag(q)``."""
-    n = a.shape[0]
-    m = g.shape[1]
-    # Constant sizes for the filters' shapes, as in zoh_discretize.
-    if n == 4 and m == 2:
-        _predict_sized(xhat, cov, a, g, inputs, dt, q, work, 4, 2)
-    elif n == 4 and m == 1:
-        _predict_sized(xhat, cov, a, g, inputs, dt, q, work, 4, 1)
-    else:
-        _predict_sized(xhat, cov, a, g, inputs, dt, q, work, n, m)
+        g[i, 0] = b_f[i]
+        g[i, 1] = e[i]
 
 
 @njit(cache=True, inline="always")
-def _predict_sized(
-    xhat: np.ndarray,
-    cov: np.ndarray,
-    a: np.ndarray,
-    g: np.ndarray,
-    inputs: np.ndarray,
+def kf_cycle(
+    x: tuple,
+    pc: tuple,
+    a: tuple,
+    g0: tuple,
+    g1: tuple,
+    u0: float,
+    u1: float,
+    y0: float,
+    y1: float,
+    hm: tuple,
     dt: float,
-    q: np.ndarray,
-    work: np.ndarray,
-    n: int,
-    m: int,
-) -> None:
-    _zoh_sized(a, g, dt, work, n, m)
-    for i in range(n):
-        acc = 0.0
-        for j in range(n):
-            acc += work[_W_PHI + 4 * i + j] * xhat[j]
-        for j in range(m):
-            acc += work[_W_GAM + 4 * i + j] * inputs[j]
-        work[_W_XN + i] = acc
-    for i in range(n):
-        xhat[i] = work[_W_XN + i]
-    for i in range(n):
-        for j in range(n):
-            acc = 0.0
-            for r in range(n):
-                acc += work[_W_PHI + 4 * i + r] * cov[r, j]
-            work[_W_PTMP + 4 * i + j] = acc
-    for i in range(n):
-        for j in range(i, n):
-            acc = 0.0
-            for r in range(n):
-                acc += work[_W_PTMP + 4 * i + r] * work[_W_PHI + 4 * j + r]
-            cov[i, j] = acc
-            cov[j, i] = acc
-        cov[i, i] += q[i]
+    q: tuple,
+    r0: float,
+    r1: float,
+) -> tuple:
+    """One predict-update cycle on tuples; returns ``(x_hat, P)``.
 
-
-@njit(cache=True)
-def kf_update(
-    xhat: np.ndarray, cov: np.ndarray, y: np.ndarray, hm: np.ndarray, r: np.ndarray, work: np.ndarray
-) -> None:
-    """Measurement update in place for a two-channel measurement ``y = H x + v``, ``R = diag(r)``."""
-    n = hm.shape[1]
-    if n == 4:  # constant size, as in zoh_discretize
-        _update_sized(xhat, cov, y, hm, r, work, 4)
-    else:
-        _update_sized(xhat, cov, y, hm, r, work, n)
-
-
-@njit(cache=True, inline="always")
-def _update_sized(
-    xhat: np.ndarray, cov: np.ndarray, y: np.ndarray, hm: np.ndarray, r: np.ndarray, work: np.ndarray, n: int
-) -> None:
-    # Flat scratch, as in _zoh_sized: P H^T and the gain K (stride 2), I - K H, a product.
-    for i in range(n):
-        for j in range(2):
-            acc = 0.0
-            for c in range(n):
-                acc += cov[i, c] * hm[j, c]
-            work[_W_PH + 2 * i + j] = acc
-    s00 = r[0]
-    s01 = 0.0
-    s11 = r[1]
-    for c in range(n):
-        s00 += hm[0, c] * work[_W_PH + 2 * c + 0]
-        s01 += hm[0, c] * work[_W_PH + 2 * c + 1]
-        s11 += hm[1, c] * work[_W_PH + 2 * c + 1]
+    Predicts with the model ``A`` and inputs ``g0 u0 + g1 u1`` held over ``dt``,
+    adds ``diag(q)``, then updates with ``y = H x + v`` (``hm``: H as a
+    row-major 8-tuple), ``R = diag(r0, r1)``, in Joseph form.
+    """
+    phi, c0, c1 = _zoh4(a, g0, g1, dt)
+    xp = _mv4(phi, x[0], x[1], x[2], x[3])
+    z0 = xp[0] + c0[0] * u0 + c1[0] * u1
+    z1 = xp[1] + c0[1] * u0 + c1[1] * u1
+    z2 = xp[2] + c0[2] * u0 + c1[2] * u1
+    z3 = xp[3] + c0[3] * u0 + c1[3] * u1
+    pp = _mmt4(_mm4(phi, pc), phi)
+    # P(k|k-1) + Q, symmetric by construction (the upper triangle mirrored).
+    p = (
+        pp[0] + q[0], pp[1], pp[2], pp[3],
+        pp[1], pp[5] + q[1], pp[6], pp[7],
+        pp[2], pp[6], pp[10] + q[2], pp[11],
+        pp[3], pp[7], pp[11], pp[15] + q[3],
+    )  # fmt: skip
+    h00, h01, h02, h03, h10, h11, h12, h13 = hm
+    ph0 = _mv4(p, h00, h01, h02, h03)  # P H^T, first column
+    ph1 = _mv4(p, h10, h11, h12, h13)
+    s00 = r0 + h00 * ph0[0] + h01 * ph0[1] + h02 * ph0[2] + h03 * ph0[3]
+    s01 = h00 * ph1[0] + h01 * ph1[1] + h02 * ph1[2] + h03 * ph1[3]
+    s11 = r1 + h10 * ph1[0] + h11 * ph1[1] + h12 * ph1[2] + h13 * ph1[3]
     det = s00 * s11 - s01 * s01
     i00 = s11 / det
     i01 = -s01 / det
     i11 = s00 / det
-    for i in range(n):
-        work[_W_KG + 2 * i + 0] = work[_W_PH + 2 * i + 0] * i00 + work[_W_PH + 2 * i + 1] * i01
-        work[_W_KG + 2 * i + 1] = work[_W_PH + 2 * i + 0] * i01 + work[_W_PH + 2 * i + 1] * i11
-    e0 = y[0]
-    e1 = y[1]
-    for c in range(n):
-        e0 -= hm[0, c] * xhat[c]
-        e1 -= hm[1, c] * xhat[c]
-    for i in range(n):
-        xhat[i] += work[_W_KG + 2 * i + 0] * e0 + work[_W_KG + 2 * i + 1] * e1
-    for i in range(n):
-        for j in range(n):
-            work[_W_IKH + 4 * i + j] = -(work[_W_KG + 2 * i + 0] * hm[0, j] + work[_W_KG + 2 * i + 1] * hm[1, j])
-        work[_W_IKH + 4 * i + i] += 1.0
-    for i in range(n):
-        for j in range(n):
-            acc = 0.0
-            for c in range(n):
-                acc += work[_W_IKH + 4 * i + c] * cov[c, j]
-            work[_W_UTMP + 4 * i + j] = acc
-    for i in range(n):
-        for j in range(i, n):
-            ki0 = work[_W_KG + 2 * i + 0]
-            ki1 = work[_W_KG + 2 * i + 1]
-            acc = ki0 * work[_W_KG + 2 * j + 0] * r[0] + ki1 * work[_W_KG + 2 * j + 1] * r[1]
-            for c in range(n):
-                acc += work[_W_UTMP + 4 * i + c] * work[_W_IKH + 4 * j + c]
-            cov[i, j] = acc
-            cov[j, i] = acc
+    k0 = (
+        ph0[0] * i00 + ph1[0] * i01,
+        ph0[1] * i00 + ph1[1] * i01,
+        ph0[2] * i00 + ph1[2] * i01,
+        ph0[3] * i00 + ph1[3] * i01,
+    )
+    k1 = (
+        ph0[0] * i01 + ph1[0] * i11,
+        ph0[1] * i01 + ph1[1] * i11,
+        ph0[2] * i01 + ph1[2] * i11,
+        ph0[3] * i01 + ph1[3] * i11,
+    )
+    e0 = y0 - (h00 * z0 + h01 * z1 + h02 * z2 + h03 * z3)
+    e1 = y1 - (h10 * z0 + h11 * z1 + h12 * z2 + h13 * z3)
+    xn = (
+        z0 + k0[0] * e0 + k1[0] * e1,
+        z1 + k0[1] * e0 + k1[1] * e1,
+        z2 + k0[2] * e0 + k1[2] * e1,
+        z3 + k0[3] * e0 + k1[3] * e1,
+    )
+    # Joseph form: (I - K H) P (I - K H)^T + K R K^T.
+    ikh = (
+        1.0 -k0[0] * h00 - k1[0] * h10, -k0[0] * h01 - k1[0] * h11,
+        -k0[0] * h02 - k1[0] * h12, -k0[0] * h03 - k1[0] * h13,
+        -k0[1] * h00 - k1[1] * h10, 1.0 -k0[1] * h01 - k1[1] * h11,
+        -k0[1] * h02 - k1[1] * h12, -k0[1] * h03 - k1[1] * h13,
+        -k0[2] * h00 - k1[2] * h10, -k0[2] * h01 - k1[2] * h11,
+        1.0 -k0[2] * h02 - k1[2] * h12, -k0[2] * h03 - k1[2] * h13,
+        -k0[3] * h00 - k1[3] * h10, -k0[3] * h01 - k1[3] * h11,
+        -k0[3] * h02 - k1[3] * h12, 1.0 -k0[3] * h03 - k1[3] * h13,
+    )  # fmt: skip
+    pn = _mmt4(_mm4(ikh, p), ikh)
+    a00 = pn[0] + k0[0] * k0[0] * r0 + k1[0] * k1[0] * r1
+    a01 = pn[1] + k0[0] * k0[1] * r0 + k1[0] * k1[1] * r1
+    a02 = pn[2] + k0[0] * k0[2] * r0 + k1[0] * k1[2] * r1
+    a03 = pn[3] + k0[0] * k0[3] * r0 + k1[0] * k1[3] * r1
+    a11 = pn[5] + k0[1] * k0[1] * r0 + k1[1] * k1[1] * r1
+    a12 = pn[6] + k0[1] * k0[2] * r0 + k1[1] * k1[2] * r1
+    a13 = pn[7] + k0[1] * k0[3] * r0 + k1[1] * k1[3] * r1
+    a22 = pn[10] + k0[2] * k0[2] * r0 + k1[2] * k1[2] * r1
+    a23 = pn[11] + k0[2] * k0[3] * r0 + k1[2] * k1[3] * r1
+    a33 = pn[15] + k0[3] * k0[3] * r0 + k1[3] * k1[3] * r1
+    return xn, (a00, a01, a02, a03, a01, a11, a12, a13, a02, a12, a22, a23, a03, a13, a23, a33)
+
+
+@njit(cache=True, inline="always")
+def _h_tuple(hm: np.ndarray) -> tuple:
+    return (hm[0, 0], hm[0, 1], hm[0, 2], hm[0, 3], hm[1, 0], hm[1, 1], hm[1, 2], hm[1, 3])
+
+
+@njit(cache=True, inline="always")
+def _cycle_arrays(
+    xhat: np.ndarray, cov: np.ndarray, model: tuple, u0: float, u1: float, y: np.ndarray, hm: tuple, dt: float,
+    q: np.ndarray, r: np.ndarray,
+) -> None:  # fmt: skip
+    # kf_cycle on arrays, in place.
+    a, g0, g1 = model
+    xn, pn = kf_cycle(
+        (xhat[0], xhat[1], xhat[2], xhat[3]), _matrix(cov), a, g0, g1, u0, u1, y[0], y[1], hm, dt,
+        (q[0], q[1], q[2], q[3]), r[0], r[1],
+    )  # fmt: skip
+    for i in range(4):
+        xhat[i] = xn[i]
+    _store_matrix(pn, cov)
 
 
 @njit(cache=True, fastmath=FASTMATH)
@@ -408,9 +404,10 @@ def kf_step(
     q: np.ndarray,
     r: np.ndarray,
     hm: np.ndarray,
-    work: np.ndarray,
 ) -> None:
     """One cycle of the paper's known-road filter: predict with the last ``[u, z_r]``, update with ``y``.
+
+    The array form of :func:`kf_cycle` on :func:`model_known_road`, which the envs call on tuples.
 
     Args:
         xhat: (4,) estimate, updated in place.
@@ -423,21 +420,9 @@ def kf_step(
         q: (4,) diagonal of the discrete process-noise covariance Q.
         r: (2,) diagonal of the measurement-noise covariance R.
         hm: (2, 4) output matrix H of eq. (17).
-        work: Scratch of at least ``N_WORK + 64`` floats.
     """
-    a = work[128:144].reshape((4, 4))
-    g = work[144:152].reshape((4, 2))
-    inputs = work[152:154]
-    fill_model(xhat, p, a, g)
-    inputs[0] = u_prev
-    inputs[1] = zr_prev
-    # The sizes are fixed here (A 4x4, G 4x2, H 2x4): call the constant-size
-    # kernels directly, so that only one variant of each is compiled.
-    _predict_sized(xhat, cov, a, g, inputs, dt, q, work, 4, 2)
-    _update_sized(xhat, cov, y, hm, r, work, 4)
-
-
-KF_WORK_SIZE = 160
+    model = model_known_road(xhat[0], xhat[1], xhat[2], xhat[3], p)
+    _cycle_arrays(xhat, cov, model, u_prev, zr_prev, y, _h_tuple(hm), dt, q, r)
 
 
 # --------------------------------------------------------------------------- #
@@ -460,6 +445,22 @@ DEFAULT_ROAD_VELOCITY_STD = 0.3
 DEFAULT_ROAD_FREE_Q_FLOOR = (1e-8, 1e-7, 1e-8, 1e-5)
 
 
+@njit(cache=True, inline="always")
+def model_relative(x0: float, x1: float, x2: float, x3: float, p: np.ndarray) -> tuple:
+    """``(A_r(x_hat), B_r, 0)`` of the relative model (:func:`fill_model_relative`) as tuples."""
+    k, b = secant_coefficients(x0, x1 - x3, p)
+    ms = p[P_MS]
+    mu = p[P_MU]
+    kt = p[P_KT]
+    a = (
+        0.0, 1.0, 0.0, -1.0,
+        -k / ms, -b / ms, 0.0, b / ms,
+        0.0, 0.0, 0.0, 1.0,
+        k / mu, b / mu, -kt / mu, -b / mu,
+    )  # fmt: skip
+    return a, (0.0, 1.0 / ms, 0.0, -1.0 / mu), _ZERO4
+
+
 @njit(cache=True)
 def fill_model_relative(xr: np.ndarray, p: np.ndarray, a: np.ndarray, g: np.ndarray) -> None:
     """Write ``A_r(x_hat)`` (4, 4) and the force column ``B_r`` (4, 1) of the relative model.
@@ -474,29 +475,10 @@ def fill_model_relative(xr: np.ndarray, p: np.ndarray, a: np.ndarray, g: np.ndar
 
     The road appears only through its velocity, which the filter does not know.
     """
-    d = xr[0]
-    v = xr[1] - xr[3]
-    k, b = secant_coefficients(d, v, p)
-    ms = p[P_MS]
-    mu = p[P_MU]
-    kt = p[P_KT]
+    am, b_r, _ = model_relative(xr[0], xr[1], xr[2], xr[3], p)
+    _store_matrix(am, a)
     for i in range(4):
-        for j in range(4):
-            a[i, j] = 0.0
-    a[0, 1] = 1.0
-    a[0, 3] = -1.0
-    a[1, 0] = -k / ms
-    a[1, 1] = -b / ms
-    a[1, 3] = b / ms
-    a[2, 3] = 1.0
-    a[3, 0] = k / mu
-    a[3, 1] = b / mu
-    a[3, 2] = -kt / mu
-    a[3, 3] = -b / mu
-    for i in range(4):
-        g[i, 0] = 0.0
-    g[1, 0] = 1.0 / ms
-    g[3, 0] = -1.0 / mu
+        g[i, 0] = b_r[i]
 
 
 @njit(cache=True, fastmath=FASTMATH)
@@ -509,14 +491,13 @@ def kf_step_road_free(
     p: np.ndarray,
     q: np.ndarray,
     r: np.ndarray,
-    work: np.ndarray,
 ) -> None:
     """One cycle of the road-free filter on ``x_r = [z_s - z_u, z_s', z_u - z_r, z_u']``.
 
-    Same predictor and update as :func:`kf_step` (:func:`kf_predict`,
-    :func:`kf_update`), on the relative model of :func:`fill_model_relative`
-    with the force as the only known input; the unknown road velocity is
-    covered by ``q`` (see :func:`road_free_q`).
+    Same predictor and update as :func:`kf_step` (:func:`kf_cycle`), on the
+    relative model of :func:`fill_model_relative` with the force as the only
+    known input; the unknown road velocity is covered by ``q`` (see
+    :func:`road_free_q`).
 
     Args:
         xhat: (4,) relative estimate, updated in place.
@@ -527,16 +508,9 @@ def kf_step_road_free(
         p: Packed parameters of the filter's (nominal) model.
         q: (4,) diagonal of the discrete process-noise covariance.
         r: (2,) diagonal of the measurement-noise covariance.
-        work: Scratch of at least ``KF_WORK_SIZE`` floats.
     """
-    a = work[128:144].reshape((4, 4))
-    g = work[144:148].reshape((4, 1))
-    inputs = work[152:153]
-    fill_model_relative(xhat, p, a, g)
-    inputs[0] = u_prev
-    # The sized kernels directly, as kf_step does: one variant to compile.
-    _predict_sized(xhat, cov, a, g, inputs, dt, q, work, 4, 1)
-    _update_sized(xhat, cov, y, H_RELATIVE, r, work, 4)
+    model = model_relative(xhat[0], xhat[1], xhat[2], xhat[3], p)
+    _cycle_arrays(xhat, cov, model, u_prev, 0.0, y, _h_tuple(H_RELATIVE), dt, q, r)
 
 
 @njit(cache=True)
@@ -634,7 +608,7 @@ def road_free_q(params: QuarterCarParams, dt: float, road_velocity_std: float, f
     fill_model_relative(np.zeros(4), params.as_array(), a, g)
     phi = np.empty((4, 4))
     gam = np.empty((4, 1))
-    zoh_discretize(a, np.array([[0.0], [0.0], [-1.0], [0.0]]), float(dt), phi, gam, np.zeros(N_WORK))
+    zoh_discretize(a, np.array([[0.0], [0.0], [-1.0], [0.0]]), float(dt), phi, gam)
     return np.asarray(floor, dtype=np.float64).reshape(4) + road_velocity_std**2 * gam[:, 0] ** 2
 
 
@@ -672,7 +646,6 @@ class KalmanFilter:
         self.r = np.asarray(r, dtype=np.float64).reshape(2)
         self.p0 = np.full(4, 1e-6) if p0 is None else np.asarray(p0, dtype=np.float64).reshape(4)
         self._p = params.as_array()
-        self._work = np.zeros(KF_WORK_SIZE)
         self.reset()
 
     def reset(self, x0: np.ndarray | None = None) -> None:
@@ -693,7 +666,6 @@ class KalmanFilter:
             self.q,
             self.r,
             H_MATRIX,
-            self._work,
         )
         return self.x.copy()
 
@@ -705,5 +677,5 @@ def discretize(params: QuarterCarParams, x: np.ndarray, dt: float) -> tuple[np.n
     fill_model(np.asarray(x, dtype=np.float64), params.as_array(), a, g)
     phi = np.empty((4, 4))
     gam = np.empty((4, 2))
-    zoh_discretize(a, g, float(dt), phi, gam, np.zeros(N_WORK))
+    zoh_discretize(a, g, float(dt), phi, gam)
     return phi, gam

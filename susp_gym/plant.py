@@ -9,8 +9,10 @@ Two layers:
 
 * numpy functions (``linear_matrices``, ``delta_f``, ``state_matrix``, the
   forces) that controllers and the filter are designed on;
-* numba kernels (``derivative``, ``integrate_period``) that the single and the
-  batched environment both call, so the physics exists once.
+* numba kernels that the single and the batched environment both call, so the
+  physics exists once: one RK4 step (``_rk4`` on ``_rhs``, eq. 1-2), run for
+  one car (``integrate_period``) or across a block of cars at once
+  (``integrate_lanes``, which the compiler vectorises).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import numpy as np
 from numba import njit
 
 from susp_gym.params import (
+    N_PARAMS,
     P_BS,
     P_BSN,
     P_KS,
@@ -153,6 +156,28 @@ def secant_coefficients(d: float, v: float, p: np.ndarray) -> tuple[float, float
 
 
 @njit(cache=True, inline="always")
+def _rhs(
+    z_s: float,
+    v_s: float,
+    z_u: float,
+    v_u: float,
+    u: float,
+    z_r: float,
+    w_s: float,
+    w_u: float,
+    q: tuple[float, ...],
+) -> tuple[float, float, float, float]:
+    # eq. (1)-(2); q = (K_s, K_sn, B_s, B_sn, odd, m_s, m_u, K_t) as scalars: a lane of a batch passes its own.
+    ks, ksn, bs, bsn, odd, ms, mu, kt = q
+    d = z_s - z_u
+    v = v_s - v_u
+    quad = v * abs(v) if odd > 0.5 else v * v
+    f_susp = ks * d + ksn * d * d * d + bs * v + bsn * quad
+    f_t = kt * (z_u - z_r)
+    return v_s, (u - f_susp) / ms + w_s, v_u, (f_susp - f_t - u) / mu + w_u
+
+
+@njit(cache=True, inline="always")
 def derivative(
     z_s: float,
     v_s: float,
@@ -165,12 +190,43 @@ def derivative(
     p: np.ndarray,
 ) -> tuple[float, float, float, float]:
     """Right-hand side of eq. (1)-(2); ``w_s, w_u`` are process-noise accelerations (m/s^2)."""
-    d = z_s - z_u
-    v = v_s - v_u
-    quad = v * abs(v) if p[P_ODD] > 0.5 else v * v
-    f_susp = p[P_KS] * d + p[P_KSN] * d * d * d + p[P_BS] * v + p[P_BSN] * quad
-    f_t = p[P_KT] * (z_u - z_r)
-    return v_s, (u - f_susp) / p[P_MS] + w_s, v_u, (f_susp - f_t - u) / p[P_MU] + w_u
+    return _rhs(z_s, v_s, z_u, v_u, u, z_r, w_s, w_u, _coefficients(p))
+
+
+@njit(cache=True, inline="always")
+def _coefficients(p: np.ndarray) -> tuple[float, ...]:
+    # The parameters _rhs takes, from a packed array.
+    return (p[P_KS], p[P_KSN], p[P_BS], p[P_BSN], p[P_ODD], p[P_MS], p[P_MU], p[P_KT])
+
+
+@njit(cache=True, inline="always")
+def _rk4(
+    a0: float,
+    a1: float,
+    a2: float,
+    a3: float,
+    u: float,
+    r0: float,
+    r1: float,
+    r2: float,
+    w_s: float,
+    w_u: float,
+    h: float,
+    c: tuple[float, ...],
+) -> tuple[float, float, float, float]:
+    # One classical RK4 step of h; the road at the step's start, middle and end (r0, r1, r2); c as in _rhs.
+    hh = 0.5 * h
+    k10, k11, k12, k13 = _rhs(a0, a1, a2, a3, u, r0, w_s, w_u, c)
+    k20, k21, k22, k23 = _rhs(a0 + hh * k10, a1 + hh * k11, a2 + hh * k12, a3 + hh * k13, u, r1, w_s, w_u, c)
+    k30, k31, k32, k33 = _rhs(a0 + hh * k20, a1 + hh * k21, a2 + hh * k22, a3 + hh * k23, u, r1, w_s, w_u, c)
+    k40, k41, k42, k43 = _rhs(a0 + h * k30, a1 + h * k31, a2 + h * k32, a3 + h * k33, u, r2, w_s, w_u, c)
+    s = h / 6.0
+    return (
+        a0 + s * (k10 + 2.0 * k20 + 2.0 * k30 + k40),
+        a1 + s * (k11 + 2.0 * k21 + 2.0 * k31 + k41),
+        a2 + s * (k12 + 2.0 * k22 + 2.0 * k32 + k42),
+        a3 + s * (k13 + 2.0 * k23 + 2.0 * k33 + k43),
+    )
 
 
 @njit(cache=True, fastmath=FASTMATH)
@@ -204,26 +260,72 @@ def integrate_period(
     a1 = x[1]
     a2 = x[2]
     a3 = x[3]
-    hh = 0.5 * h
+    c = _coefficients(p)
     for j in range(n_sub):
-        r0 = road[i0 + 2 * j]
-        r1 = road[i0 + 2 * j + 1]
-        r2 = road[i0 + 2 * j + 2]
-        k10, k11, k12, k13 = derivative(a0, a1, a2, a3, u, r0, w_s, w_u, p)
-        k20, k21, k22, k23 = derivative(a0 + hh * k10, a1 + hh * k11, a2 + hh * k12, a3 + hh * k13, u, r1, w_s, w_u, p)
-        k30, k31, k32, k33 = derivative(a0 + hh * k20, a1 + hh * k21, a2 + hh * k22, a3 + hh * k23, u, r1, w_s, w_u, p)
-        k40, k41, k42, k43 = derivative(a0 + h * k30, a1 + h * k31, a2 + h * k32, a3 + h * k33, u, r2, w_s, w_u, p)
-        s = h / 6.0
-        a0 += s * (k10 + 2.0 * k20 + 2.0 * k30 + k40)
-        a1 += s * (k11 + 2.0 * k21 + 2.0 * k31 + k41)
-        a2 += s * (k12 + 2.0 * k22 + 2.0 * k32 + k42)
-        a3 += s * (k13 + 2.0 * k23 + 2.0 * k33 + k43)
+        r = i0 + 2 * j
+        a0, a1, a2, a3 = _rk4(a0, a1, a2, a3, u, road[r], road[r + 1], road[r + 2], w_s, w_u, h, c)
     x[0] = a0
     x[1] = a1
     x[2] = a2
     x[3] = a3
-    _, acc, _, _ = derivative(a0, a1, a2, a3, u, road[i0 + 2 * n_sub], w_s, w_u, p)
+    _, acc, _, _ = _rhs(a0, a1, a2, a3, u, road[i0 + 2 * n_sub], w_s, w_u, c)
     return acc
+
+
+# Rows of the lane block of integrate_lanes: one column per car.
+L_X = 0  # (4) state
+L_U = 4  # force, N
+L_W = 5  # (2) process-noise accelerations on body and wheel, m/s^2
+L_P = 7  # (N_PARAMS) the car's parameters
+L_ACC = L_P + N_PARAMS  # out: body acceleration at the end of the period, m/s^2
+L_ROAD = L_ACC + 1  # (2 n_sub + 1) the period's road samples, every h / 2 s
+
+
+@njit(cache=True)
+def lane_rows(n_sub: int) -> int:
+    """Rows of a lane block for ``n_sub`` physics steps per period."""
+    return L_ROAD + 2 * n_sub + 1
+
+
+@njit(cache=True, fastmath=FASTMATH, error_model="numpy")
+def integrate_lanes(lanes: np.ndarray, n: int, n_sub: int, h: float) -> None:
+    """:func:`integrate_period` for the first ``n`` columns (cars) of a lane block, in place.
+
+    The same RK4 step as :func:`integrate_period`, with the loop over cars
+    innermost: the compiler runs it on SIMD registers, several cars per
+    instruction, where one car's RK4 stages form a chain of dependent
+    operations that leaves the core mostly waiting. Every car keeps its own
+    state, force, noise, parameters and road (rows ``L_*``); all share ``n_sub``
+    and ``h``. The numpy error model keeps the loop free of division checks
+    (a zero mass gives inf, which the caller's divergence check catches).
+    """
+    for j in range(n_sub):
+        r = L_ROAD + 2 * j
+        for c in range(n):
+            q = (
+                lanes[L_P + P_KS, c], lanes[L_P + P_KSN, c], lanes[L_P + P_BS, c], lanes[L_P + P_BSN, c],
+                lanes[L_P + P_ODD, c], lanes[L_P + P_MS, c], lanes[L_P + P_MU, c], lanes[L_P + P_KT, c],
+            )  # fmt: skip
+            a0, a1, a2, a3 = _rk4(
+                lanes[L_X, c], lanes[L_X + 1, c], lanes[L_X + 2, c], lanes[L_X + 3, c],
+                lanes[L_U, c], lanes[r, c], lanes[r + 1, c], lanes[r + 2, c],
+                lanes[L_W, c], lanes[L_W + 1, c], h, q,
+            )  # fmt: skip
+            lanes[L_X, c] = a0
+            lanes[L_X + 1, c] = a1
+            lanes[L_X + 2, c] = a2
+            lanes[L_X + 3, c] = a3
+    r = L_ROAD + 2 * n_sub
+    for c in range(n):
+        q = (
+            lanes[L_P + P_KS, c], lanes[L_P + P_KSN, c], lanes[L_P + P_BS, c], lanes[L_P + P_BSN, c],
+            lanes[L_P + P_ODD, c], lanes[L_P + P_MS, c], lanes[L_P + P_MU, c], lanes[L_P + P_KT, c],
+        )  # fmt: skip
+        _, acc, _, _ = _rhs(
+            lanes[L_X, c], lanes[L_X + 1, c], lanes[L_X + 2, c], lanes[L_X + 3, c],
+            lanes[L_U, c], lanes[r, c], lanes[L_W, c], lanes[L_W + 1, c], q,
+        )  # fmt: skip
+        lanes[L_ACC, c] = acc
 
 
 def simulate(

@@ -25,14 +25,15 @@ SENSOR_UNITS: tuple[str, ...] = ("m", "m/s")
 DEFAULT_SENSOR_STD = (2.0e-3, 2.0e-2)
 
 
-@njit(cache=True)
-def measure(x: np.ndarray, hm: np.ndarray, std: np.ndarray, z: np.ndarray, y: np.ndarray) -> None:
-    """Write ``y = H x + std * z`` where ``z`` are standard-normal draws (2,)."""
-    for i in range(hm.shape[0]):
-        acc = std[i] * z[i]
-        for j in range(x.shape[0]):
-            acc += hm[i, j] * x[j]
-        y[i] = acc
+@njit(cache=True, inline="always")
+def measure(
+    x0: float, x1: float, x2: float, x3: float, std0: float, std1: float, z0: float, z1: float
+) -> tuple[float, float]:
+    """``y = H x + std * z`` for the state ``x`` and standard-normal draws ``z``, as scalars."""
+    return (
+        H_MATRIX[0, 0] * x0 + H_MATRIX[0, 1] * x1 + H_MATRIX[0, 2] * x2 + H_MATRIX[0, 3] * x3 + std0 * z0,
+        H_MATRIX[1, 0] * x0 + H_MATRIX[1, 1] * x1 + H_MATRIX[1, 2] * x2 + H_MATRIX[1, 3] * x3 + std1 * z1,
+    )
 
 
 def measure_numpy(x: np.ndarray, std: np.ndarray, z: np.ndarray) -> np.ndarray:

@@ -10,7 +10,6 @@ from susp_gym.kalman import (
     DEFAULT_ROAD_FREE_Q_FLOOR,
     DEFAULT_ROAD_VELOCITY_STD,
     H_RELATIVE,
-    KF_WORK_SIZE,
     fill_model,
     fill_model_relative,
     kf_step_road_free,
@@ -39,10 +38,9 @@ def _filter(params, cfg, y, u=None):
     q = road_free_q(params, cfg.dt, DEFAULT_ROAD_VELOCITY_STD, np.array(DEFAULT_ROAD_FREE_Q_FLOOR))
     xh = np.zeros(4)
     cov = np.diag(DEFAULT_KF_P0).astype(np.float64)
-    work = np.zeros(KF_WORK_SIZE)
     est = np.empty((n, 4))
     for k in range(n):
-        kf_step_road_free(xh, cov, u[k], y[k], cfg.dt, params.as_array(), q, cfg.sensor_std**2, work)
+        kf_step_road_free(xh, cov, u[k], y[k], cfg.dt, params.as_array(), q, cfg.sensor_std**2)
         est[k] = xh
     return est
 

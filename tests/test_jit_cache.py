@@ -16,7 +16,7 @@ def test_core_kernels_are_keyed_on_all_physics_sources():
     kernels = [
         obj for obj in vars(core).values() if isinstance(obj, Dispatcher) and obj.py_func.__module__ == core.__name__
     ]
-    assert {k.__name__ for k in kernels} >= {"step_kernel", "step_batch", "reset_kernel"}
+    assert {k.__name__ for k in kernels} >= {"step_block", "step_batch", "reset_kernel"}
     assert all(isinstance(k._cache, _SourcesKeyedCache) for k in kernels)
 
 

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from susp_gym.kalman import discretize
+from susp_gym.kalman import discretize, fill_model, fill_model_relative, zoh_discretize
+from susp_gym.params import QuarterCarParams
 from susp_gym.plant import state_matrix
 
 
@@ -23,6 +24,36 @@ def test_zoh_matches_block_matrix_exponential(params, dt):
     phi, gam = discretize(params, x, dt)
     np.testing.assert_allclose(phi, ref[:4, :4], rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(gam, ref[:4, 4:], rtol=1e-9, atol=1e-14)
+
+
+@pytest.mark.parametrize("relative", [False, True])
+@pytest.mark.parametrize("damper", ["printed", "odd"])
+def test_balanced_zoh_matches_expm_over_the_state_range(relative, damper):
+    # The filters' ZOH balances A (powers of two), scales to ||A h|| <= 0.5 and squares: check it
+    # over states from rest to the travel limit and beyond, for both filters' models.
+    p = QuarterCarParams(damper=damper).as_array()
+    rng = np.random.default_rng(3)
+    states = rng.normal(0, 1, (40, 4)) * np.array([0.08, 1.5, 0.02, 3.0])
+    m = 1 if relative else 2
+    for x in states:
+        a, g = np.empty((4, 4)), np.empty((4, m))
+        (fill_model_relative if relative else fill_model)(x, p, a, g)
+        block = np.zeros((4 + m, 4 + m))
+        block[:4, :4], block[:4, 4:] = a, g
+        for dt in (0.002, 0.01, 0.1):
+            ref = expm(block * dt)
+            phi, gam = np.empty((4, 4)), np.empty((4, m))
+            zoh_discretize(a, g, dt, phi, gam)
+            # Normwise: entries of Phi range over six orders of magnitude.
+            assert np.max(np.abs(phi - ref[:4, :4])) <= 1e-12 * np.max(np.abs(ref[:4, :4]))
+            assert np.all(np.max(np.abs(gam - ref[:4, 4:]), axis=0) <= 1e-12 * np.max(np.abs(ref[:4, 4:]), axis=0))
+
+
+def test_zoh_of_a_diverged_model_is_not_finite_and_returns():
+    a = np.full((4, 4), np.inf)
+    phi, gam = np.empty((4, 4)), np.empty((4, 2))
+    zoh_discretize(a, np.ones((4, 2)), 0.01, phi, gam)
+    assert not np.all(np.isfinite(phi))
 
 
 def run(noise: bool, seed: int = 0, **kwargs):

@@ -204,3 +204,36 @@ class TestIntegration:
     def test_short_road_raises(self, params):
         with pytest.raises(ValueError, match="road has"):
             simulate(params, np.zeros(10), np.zeros(10), N_SUB, H)
+
+
+def test_lane_block_integrates_each_car_as_integrate_period():
+    # The batched env's RK4 runs across a block of cars (SIMD); each car must get exactly
+    # the one-car integration: own state, force, noise, parameters (both dampers) and road.
+    from susp_gym.params import N_PARAMS
+    from susp_gym.plant import L_ACC, L_P, L_ROAD, L_U, L_W, L_X, integrate_lanes, integrate_period, lane_rows
+
+    rng = np.random.default_rng(5)
+    n = 37  # not a multiple of the SIMD width: the loop's remainder runs too
+    lanes = np.zeros((lane_rows(N_SUB), n))
+    cars = []
+    for c in range(n):
+        p = QuarterCarParams(
+            m_s=rng.uniform(250, 450),
+            m_u=rng.uniform(30, 50),
+            k_t=rng.uniform(1.5e5, 2.3e5),
+            damper="odd" if c % 3 == 0 else "printed",
+        ).as_array()
+        x = rng.normal(0, 1, 4) * np.array([0.03, 0.3, 0.01, 0.5])
+        road = rng.normal(0, 0.01, 2 * N_SUB + 1)
+        u, w_s, w_u = rng.uniform(-3000, 3000), rng.normal(0, 0.1), rng.normal(0, 0.1)
+        lanes[L_X : L_X + 4, c] = x
+        lanes[L_U, c] = u
+        lanes[L_W : L_W + 2, c] = (w_s, w_u)
+        lanes[L_P : L_P + N_PARAMS, c] = p
+        lanes[L_ROAD:, c] = road
+        cars.append((x.copy(), u, road, w_s, w_u, p))
+    integrate_lanes(lanes, n, N_SUB, H)
+    for c, (x, u, road, w_s, w_u, p) in enumerate(cars):
+        acc = integrate_period(x, u, road, 0, N_SUB, H, w_s, w_u, p)
+        np.testing.assert_allclose(lanes[L_X : L_X + 4, c], x, rtol=1e-13, atol=1e-16)
+        assert lanes[L_ACC, c] == pytest.approx(acc, rel=1e-13, abs=1e-14)

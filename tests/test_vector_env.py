@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import multiprocessing
+import os
 import pickle
 
 import gymnasium as gym
@@ -11,7 +13,7 @@ from gymnasium.vector import AutoresetMode
 
 import susp_gym
 from susp_gym import core
-from susp_gym.envs.quarter_car_vector import QuarterCarVectorEnv
+from susp_gym.envs.quarter_car_vector import PARALLEL_MIN_ENVS, QuarterCarVectorEnv
 from susp_gym.road import Road
 
 ENV_ID = susp_gym.ENV_ID
@@ -223,6 +225,29 @@ class TestVectorApi:
         single.reset(seed=0)
         clone1 = pickle.loads(pickle.dumps(single))
         np.testing.assert_array_equal(single.step(a[0])[0], clone1.step(a[0])[0])
+
+    @pytest.mark.skipif(not hasattr(os, "fork"), reason="needs fork")
+    def test_parallel_batch_runs_in_a_forked_child(self):
+        # The threading layer must survive a fork after the parent ran the parallel kernel
+        # (GNU OpenMP does not: numba kills the child); the child's numbers equal the parent's.
+        n = 2 * PARALLEL_MIN_ENVS
+        a = np.full((n, 1), 0.3, dtype=np.float32)
+
+        def run() -> np.ndarray:
+            envs = QuarterCarVectorEnv(num_envs=n)
+            envs.reset(seed=4)
+            for _ in range(20):
+                obs, *_ = envs.step(a)
+            return obs
+
+        parent = run()
+        ctx = multiprocessing.get_context("fork")
+        queue = ctx.Queue()
+        child = ctx.Process(target=lambda: queue.put(run()))
+        child.start()
+        child.join(timeout=120)  # the result (4 kB) fits the queue's pipe: the child does not block on it
+        assert child.exitcode == 0
+        np.testing.assert_array_equal(queue.get(timeout=10), parent)
 
 
 class TestSb3Adapter:

@@ -264,13 +264,21 @@ class QuarterCarActiveEnv(ControllerInterface, gym.Env):
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         self.observation_space = spaces.Box(-OBS_HIGH, OBS_HIGH, dtype=np.float32)
         self._cfg = cfg.vector()
-        self._st = np.zeros(core.S_SIZE)
-        self._out = np.zeros(core.O_SIZE)
-        self._work = np.zeros(core.WORK_SIZE)
-        self._noise = np.zeros((NOISE_BLOCK, cfg.n_noise))
-        self._noise_j = NOISE_BLOCK
+        # A batch of one car for core.step_batch_serial, the batched env's kernel; the
+        # 1-D names are views of its rows.
+        self._st2 = np.zeros((1, core.S_SIZE))
+        self._out2 = np.zeros((1, core.O_SIZE))
+        self._work2 = np.zeros((1, core.WORK_SIZE))
+        self._noise = np.zeros((1, NOISE_BLOCK, cfg.n_noise))
+        self._noise_j = np.full(1, NOISE_BLOCK, dtype=np.int64)
+        self._action = np.zeros(1)
+        self._active = np.ones(1, dtype=bool)
+        self._road_index = np.zeros(1, dtype=np.int64)
+        self._cfg2 = self._cfg.reshape(1, -1)
+        self._st, self._out, self._work = self._st2[0], self._out2[0], self._work2[0]
         self._fixed_road = cfg.sample_road(np.random.default_rng(0)) if road_is_fixed(cfg.road) else None
         self._road = self._fixed_road
+        self._roads = None if self._road is None else self._road.reshape(1, -1)
         self._p0 = np.array(DEFAULT_KF_P0)
         self._zeros = np.zeros(4)
         self._n_steps = cfg.n_steps
@@ -285,8 +293,9 @@ class QuarterCarActiveEnv(ControllerInterface, gym.Env):
         # Model mismatch: a new truth for the plant; the nominal block of the config never changes.
         self._road, self._true_params = draw_episode(self.config, self.np_random, self._fixed_road)
         self.config.pack_true_params(self._cfg, self._true_params)
+        self._roads = self._road.reshape(1, -1)
         core.reset_kernel(self._st, self._zeros, self._zeros, self._p0)
-        self._noise_j = NOISE_BLOCK
+        self._noise_j[0] = NOISE_BLOCK
         self._ready = True
         obs = self._st[core.S_XHAT : core.S_XHAT + 4].astype(np.float32)
         info = {
@@ -295,6 +304,13 @@ class QuarterCarActiveEnv(ControllerInterface, gym.Env):
             "params": self._true_params,
         }
         return obs, info
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        # Pickle copies each array on its own: make the 1-D names views of the one-car batch again.
+        self.__dict__.update(state)
+        self._st, self._out, self._work = self._st2[0], self._out2[0], self._work2[0]
+        self._cfg2 = self._cfg.reshape(1, -1)
+        self._roads = None if self._road is None else self._road.reshape(1, -1)
 
     def render(self) -> np.ndarray | None:
         """An RGB frame of the car (``render_mode="rgb_array"``), displacements magnified 400 px/m."""
@@ -313,8 +329,9 @@ class QuarterCarActiveEnv(ControllerInterface, gym.Env):
 
     def _refill_noise(self) -> None:
         if self.config.noise:
-            self._noise = self.np_random.standard_normal((NOISE_BLOCK, self.config.n_noise))
-        self._noise_j = 0
+            # In place: the same numbers as standard_normal((NOISE_BLOCK, n_noise)).
+            self.np_random.standard_normal(out=self._noise[0])
+        self._noise_j[0] = 0
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if type(action) is np.ndarray and action.shape == (1,):
@@ -326,10 +343,21 @@ class QuarterCarActiveEnv(ControllerInterface, gym.Env):
             a = arr.reshape(-1)[0]
         if not self._ready:
             raise RuntimeError("call reset() before step()")
-        if self._noise_j >= NOISE_BLOCK:
+        if self._noise_j[0] >= NOISE_BLOCK:
             self._refill_noise()
-        core.step_kernel_block(self._st, self._cfg, self._road, self._noise, self._noise_j, a, self._out, self._work)
-        self._noise_j += 1
+        self._action[0] = a
+        core.step_batch_serial(
+            self._st2,
+            self._cfg2,
+            self._roads,
+            self._road_index,
+            self._noise,
+            self._noise_j,
+            self._action,
+            self._active,
+            self._out2,
+            self._work2,
+        )
         out = self._out
         st = self._st
         status = float(out[core.O_STATUS])

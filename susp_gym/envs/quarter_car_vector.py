@@ -16,9 +16,9 @@ from susp_gym.envs.config import DEFAULT_KF_P0, ControllerInterface, EnvConfig
 from susp_gym.envs.quarter_car import NOISE_BLOCK, OBS_HIGH, draw_episode, road_is_fixed, sanitize_diverged
 from susp_gym.params import QuarterCarParams
 
-# Below this many cars one thread is faster: starting numba's threads for a
-# parallel step costs some 30-80 us (measured at N = 4, 16, 64, 256 on 2 cores).
-PARALLEL_MIN_ENVS = 128
+# Below this many cars one thread is faster: a parallel step costs about 10 us more
+# to start (TBB layer, 2 cores: at N = 32 one thread took 16 us, two 19 us; at N = 64, 31 and 23 us).
+PARALLEL_MIN_ENVS = 64
 
 
 class QuarterCarVectorEnv(ControllerInterface, VectorEnv):
@@ -28,8 +28,9 @@ class QuarterCarVectorEnv(ControllerInterface, VectorEnv):
     ``num_envs`` independent copies of :class:`~susp_gym.envs.quarter_car.QuarterCarActiveEnv`
     (same car, road, sensors, filter and reward; see its docstring for the
     physics) advanced together: one call of the parallel kernel
-    :func:`susp_gym.core.step_batch` steps every car, and it runs the very
-    :func:`susp_gym.core.step_kernel` the single env runs. Car ``i`` of a batch
+    :func:`susp_gym.core.step_batch` steps every car, blocks of cars on all
+    cores, and it runs the very :func:`susp_gym.core.step_block` the single env
+    runs. Car ``i`` of a batch
     seeded ``s`` reproduces a single env seeded ``s + i`` step for step: same
     noise, same states, estimates, rewards and flags.
 
