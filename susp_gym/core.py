@@ -31,14 +31,7 @@ import numpy as np
 from numba import njit, prange
 
 from susp_gym.jit_cache import key_on_sources
-from susp_gym.kalman import (
-    H_RELATIVE,
-    KF_WORK_SIZE,
-    kf_cycle,
-    kf_update_accelerometer,
-    model_known_road,
-    model_relative,
-)
+from susp_gym.kalman import H_RELATIVE, accelerometer_update, kf_cycle, model_known_road, model_relative
 from susp_gym.params import N_PARAMS, P_G, P_KT, P_MS, P_MU, P_XR
 from susp_gym.plant import FASTMATH, L_ACC, L_P, L_ROAD, L_U, L_W, L_X, integrate_lanes, integrate_period, lane_rows
 from susp_gym.reward import reward
@@ -109,7 +102,6 @@ STATUS_BAD_ACTION = 4  # NaN or infinite action
 
 N_NOISE = 4  # standard normals per step: two sensor channels, two process-noise channels
 N_NOISE_ACC = 5  # with the accelerometer: one more channel, last (so the first four keep their streams)
-WORK_SIZE = KF_WORK_SIZE
 # The filters' output matrices as the row-major 8-tuples kf_cycle takes.
 _H_KNOWN = tuple(float(v) for v in H_MATRIX.ravel())
 _H_RELATIVE = tuple(float(v) for v in H_RELATIVE.ravel())
@@ -206,7 +198,6 @@ def _finish_step(
     acc: float,
     force: float,
     out: np.ndarray,
-    work: np.ndarray,
 ) -> None:
     # Steps 2-4 of the module docstring for car i (road row ri, noise row jn), once its plant has
     # moved over the period. Scalars and tuples rather than array views: a view costs a reference
@@ -257,15 +248,13 @@ def _finish_step(
         xn, pn = kf_cycle(
             (e0, e1, e2, e3), pc, am, g0, g1, u, u1, y0, y1, hm, cfg[i, C_DT], q, cfg[i, C_KF_R], cfg[i, C_KF_R + 1]
         )
+        if r_acc > 0.0:
+            xn, pn = accelerometer_update(xn, pn, y_acc, u, r_acc, p_nom, road_free)
         for r in range(4):
             st[i, S_XHAT + r] = xn[r]
         for r in range(16):
             st[i, S_COV + r] = pn[r]
-        if r_acc > 0.0:
-            xhat = st[i, S_XHAT : S_XHAT + 4]
-            cov = st[i, S_COV : S_COV + 16].reshape((4, 4))
-            kf_update_accelerometer(xhat, cov, y_acc, u, r_acc, p_nom, road_free, work[i])
-        if _out_of_bounds(st[i, S_XHAT], st[i, S_XHAT + 1], st[i, S_XHAT + 2], st[i, S_XHAT + 3], bpos, bvel):
+        if _out_of_bounds(xn[0], xn[1], xn[2], xn[3], bpos, bvel):
             status = STATUS_DIVERGED
     c = C_P_TRUE
     rsd = (x0 - x2) / cfg[i, c + P_XR]
@@ -290,7 +279,6 @@ def step_block(
     actions: np.ndarray,
     active: np.ndarray,
     out: np.ndarray,
-    work: np.ndarray,
     start: int,
     stop: int,
 ) -> None:
@@ -362,7 +350,7 @@ def step_block(
             acc, force = _actuated_period(
                 x, u, st[i, S_FORCE], decay, rate, roads[ri], i0, ns, cfg[i, C_H], w_s, w_u, p_true
             )
-        _finish_step(st, cfg, roads, noise, i, ri, jn, a, acc, force, out, work)
+        _finish_step(st, cfg, roads, noise, i, ri, jn, a, acc, force, out)
     integrate_lanes(lanes, n, n_sub, h)
     for j in range(n):
         i = lane_car[j]
@@ -370,7 +358,7 @@ def step_block(
             st[i, S_X + r] = lanes[L_X + r, j]
         a = min(1.0, max(-1.0, actions[i]))
         u = a * cfg[i, C_FMAX]
-        _finish_step(st, cfg, roads, noise, i, road_index[i], noise_j[i] - 1, a, lanes[L_ACC, j], u, out, work)
+        _finish_step(st, cfg, roads, noise, i, road_index[i], noise_j[i] - 1, a, lanes[L_ACC, j], u, out)
 
 
 @njit(cache=True, parallel=True)
@@ -384,7 +372,6 @@ def step_batch(
     actions: np.ndarray,
     active: np.ndarray,
     out: np.ndarray,
-    work: np.ndarray,
 ) -> None:
     """:func:`step_block` over every car of a batch, blocks of :data:`LANES` cars in parallel.
 
@@ -402,13 +389,10 @@ def step_batch(
         actions: (N,) normalised forces; clipped to [-1, 1] and scaled by ``cfg[:, C_FMAX]``.
         active: (N,) bool; a car with ``False`` is left untouched (its ``out`` row too).
         out: (N, O_SIZE) outputs.
-        work: (N, WORK_SIZE) scratch.
     """
     n = st.shape[0]
     for b in prange((n + LANES - 1) // LANES):
-        step_block(
-            st, cfg, roads, road_index, noise, noise_j, actions, active, out, work, b * LANES, min(n, (b + 1) * LANES)
-        )
+        step_block(st, cfg, roads, road_index, noise, noise_j, actions, active, out, b * LANES, min(n, (b + 1) * LANES))
 
 
 @njit(cache=True)
@@ -422,14 +406,11 @@ def step_batch_serial(
     actions: np.ndarray,
     active: np.ndarray,
     out: np.ndarray,
-    work: np.ndarray,
 ) -> None:
     """:func:`step_batch` on one thread: faster for small batches, where starting threads costs more than it saves."""
     n = st.shape[0]
     for b in range((n + LANES - 1) // LANES):
-        step_block(
-            st, cfg, roads, road_index, noise, noise_j, actions, active, out, work, b * LANES, min(n, (b + 1) * LANES)
-        )
+        step_block(st, cfg, roads, road_index, noise, noise_j, actions, active, out, b * LANES, min(n, (b + 1) * LANES))
 
 
 @njit(cache=True)

@@ -41,7 +41,6 @@ _TAYLOR_ORDER = 10  # with ||A dt / 2^s|| <= 0.5 the truncation error is below 1
 # Psi = sum_k (A h)^k / (k+1)!, k = 0.._TAYLOR_ORDER: its coefficients 1 / (k+1)!.
 _PSI_COEF = tuple(1.0 / math.factorial(k + 1) for k in range(_TAYLOR_ORDER + 1))
 _BALANCE_SWEEPS = 2  # of Parlett-Reinsch: ||A_f dt|| from about 55 to about 1.3 (squarings 7 -> 2)
-KF_WORK_SIZE = 160  # floats of scratch kf_update_accelerometer needs
 
 # The kernels carry 4-vectors as 4-tuples and 4x4 matrices as row-major 16-tuples:
 # numba keeps them in registers and creates no array views, each of which costs a
@@ -244,7 +243,7 @@ def zoh_discretize(a: np.ndarray, g: np.ndarray, dt: float, phi: np.ndarray, gam
     if a.shape[0] != 4 or a.shape[1] != 4 or g.shape[0] != 4 or m < 1 or m > 2:
         raise ValueError("zoh_discretize takes A of shape (4, 4) and G of shape (4, 1) or (4, 2)")
     g0 = (g[0, 0], g[1, 0], g[2, 0], g[3, 0])
-    g1 = (g[0, m - 1], g[1, m - 1], g[2, m - 1], g[3, m - 1]) if m == 2 else _ZERO4
+    g1 = (g[0, 1], g[1, 1], g[2, 1], g[3, 1]) if m == 2 else _ZERO4
     ph, c0, c1 = _zoh4(_matrix(a), g0, g1, dt)
     _store_matrix(ph, phi)
     for i in range(4):
@@ -277,6 +276,23 @@ def fill_model(xhat: np.ndarray, p: np.ndarray, a: np.ndarray, g: np.ndarray) ->
     for i in range(4):
         g[i, 0] = b_f[i]
         g[i, 1] = e[i]
+
+
+@njit(cache=True, inline="always")
+def _joseph(pn: tuple, k0: tuple, r0: float, k1: tuple, r1: float) -> tuple:
+    # (I - K H) P (I - K H)^T (given as pn) + K R K^T for K = [k0, k1], R = diag(r0, r1),
+    # symmetric by construction (the upper triangle mirrored).
+    a00 = pn[0] + k0[0] * k0[0] * r0 + k1[0] * k1[0] * r1
+    a01 = pn[1] + k0[0] * k0[1] * r0 + k1[0] * k1[1] * r1
+    a02 = pn[2] + k0[0] * k0[2] * r0 + k1[0] * k1[2] * r1
+    a03 = pn[3] + k0[0] * k0[3] * r0 + k1[0] * k1[3] * r1
+    a11 = pn[5] + k0[1] * k0[1] * r0 + k1[1] * k1[1] * r1
+    a12 = pn[6] + k0[1] * k0[2] * r0 + k1[1] * k1[2] * r1
+    a13 = pn[7] + k0[1] * k0[3] * r0 + k1[1] * k1[3] * r1
+    a22 = pn[10] + k0[2] * k0[2] * r0 + k1[2] * k1[2] * r1
+    a23 = pn[11] + k0[2] * k0[3] * r0 + k1[2] * k1[3] * r1
+    a33 = pn[15] + k0[3] * k0[3] * r0 + k1[3] * k1[3] * r1
+    return (a00, a01, a02, a03, a01, a11, a12, a13, a02, a12, a22, a23, a03, a13, a23, a33)
 
 
 @njit(cache=True, inline="always")
@@ -357,18 +373,7 @@ def kf_cycle(
         -k0[3] * h00 - k1[3] * h10, -k0[3] * h01 - k1[3] * h11,
         -k0[3] * h02 - k1[3] * h12, 1.0 -k0[3] * h03 - k1[3] * h13,
     )  # fmt: skip
-    pn = _mmt4(_mm4(ikh, p), ikh)
-    a00 = pn[0] + k0[0] * k0[0] * r0 + k1[0] * k1[0] * r1
-    a01 = pn[1] + k0[0] * k0[1] * r0 + k1[0] * k1[1] * r1
-    a02 = pn[2] + k0[0] * k0[2] * r0 + k1[0] * k1[2] * r1
-    a03 = pn[3] + k0[0] * k0[3] * r0 + k1[0] * k1[3] * r1
-    a11 = pn[5] + k0[1] * k0[1] * r0 + k1[1] * k1[1] * r1
-    a12 = pn[6] + k0[1] * k0[2] * r0 + k1[1] * k1[2] * r1
-    a13 = pn[7] + k0[1] * k0[3] * r0 + k1[1] * k1[3] * r1
-    a22 = pn[10] + k0[2] * k0[2] * r0 + k1[2] * k1[2] * r1
-    a23 = pn[11] + k0[2] * k0[3] * r0 + k1[2] * k1[3] * r1
-    a33 = pn[15] + k0[3] * k0[3] * r0 + k1[3] * k1[3] * r1
-    return xn, (a00, a01, a02, a03, a01, a11, a12, a13, a02, a12, a22, a23, a03, a13, a23, a33)
+    return xn, _joseph(_mmt4(_mm4(ikh, p), ikh), k0, r0, k1, r1)
 
 
 @njit(cache=True, inline="always")
@@ -513,80 +518,48 @@ def kf_step_road_free(
     _cycle_arrays(xhat, cov, model, u_prev, 0.0, y, _h_tuple(H_RELATIVE), dt, q, r)
 
 
-@njit(cache=True)
-def kf_update_accelerometer(
-    xhat: np.ndarray,
-    cov: np.ndarray,
-    y_acc: float,
-    u: float,
-    r_acc: float,
-    p: np.ndarray,
-    relative: bool,
-    work: np.ndarray,
-) -> None:
+@njit(cache=True, inline="always")
+def accelerometer_update(
+    x: tuple, pc: tuple, y_acc: float, u: float, r_acc: float, p: np.ndarray, relative: bool
+) -> tuple:
     """Scalar measurement update with a body accelerometer, ``y = z_s'' + v``, ``var(v) = r_acc``.
 
     ``z_s'' = (u - f_s(d) - f_d(v)) / m_s`` (eq. 1) is predicted with the nonlinear
     spring and damper at the estimate; the gain uses its Jacobian (an extended
-    Kalman update). Applied after the two-channel update of :func:`kf_step` or
-    :func:`kf_step_road_free` (independent noises: sequential updates are exact).
+    Kalman update). Applied after the two-channel update of :func:`kf_cycle`
+    (independent noises: sequential updates are exact). On tuples, as
+    :func:`kf_cycle`; returns ``(x_hat, P)`` (Joseph form).
 
     Args:
-        xhat: (4,) estimate, absolute (``relative=False``) or relative coordinates.
-        cov: (4, 4) covariance, updated in place (Joseph form).
+        x: Estimate (4-tuple), absolute (``relative=False``) or relative coordinates.
+        pc: Covariance (row-major 16-tuple).
         y_acc: Accelerometer reading, m/s^2.
         u: Force command over the period, N.
         r_acc: Accelerometer noise variance, (m/s^2)^2.
         p: Packed parameters of the filter's (nominal) model.
         relative: The estimate is ``[z_s - z_u, z_s', z_u - z_r, z_u']``.
-        work: Scratch of at least ``KF_WORK_SIZE`` floats.
     """
-    d = xhat[0] if relative else xhat[0] - xhat[2]
-    v = xhat[1] - xhat[3]
+    d = x[0] if relative else x[0] - x[2]
+    v = x[1] - x[3]
     odd = p[P_ODD] > 0.5
     quad = v * abs(v) if odd else v * v
     ms = p[P_MS]
     pred = (u - p[P_KS] * d - p[P_KSN] * d * d * d - p[P_BS] * v - p[P_BSN] * quad) / ms
     dk = -(p[P_KS] + 3.0 * p[P_KSN] * d * d) / ms  # d pred / d deflection
     db = -(p[P_BS] + 2.0 * p[P_BSN] * (abs(v) if odd else v)) / ms  # d pred / d relative velocity
-    hrow = work[64:68]
-    hrow[0] = dk
-    hrow[1] = db
-    hrow[2] = 0.0 if relative else -dk
-    hrow[3] = -db
-    ph = work[68:72]
-    s = r_acc
-    for i in range(4):
-        acc = 0.0
-        for j in range(4):
-            acc += cov[i, j] * hrow[j]
-        ph[i] = acc
-    for i in range(4):
-        s += hrow[i] * ph[i]
+    h0, h1, h2, h3 = dk, db, (0.0 if relative else -dk), -db
+    ph = _mv4(pc, h0, h1, h2, h3)
+    s = r_acc + h0 * ph[0] + h1 * ph[1] + h2 * ph[2] + h3 * ph[3]
     innov = y_acc - pred
-    kg = work[72:76]
-    for i in range(4):
-        kg[i] = ph[i] / s
-        xhat[i] += kg[i] * innov
-    ikh = work[80:96].reshape((4, 4))
-    tmp = work[96:112].reshape((4, 4))
-    for i in range(4):
-        for j in range(4):
-            ikh[i, j] = -kg[i] * hrow[j]
-        ikh[i, i] += 1.0
-    for i in range(4):
-        for j in range(4):
-            acc = 0.0
-            for c in range(4):
-                acc += ikh[i, c] * cov[c, j]
-            tmp[i, j] = acc
-    for i in range(4):
-        for j in range(i, 4):
-            acc = kg[i] * kg[j] * r_acc
-            for c in range(4):
-                acc += tmp[i, c] * ikh[j, c]
-            cov[i, j] = acc
-            cov[j, i] = acc
+    k = (ph[0] / s, ph[1] / s, ph[2] / s, ph[3] / s)
+    xn = (x[0] + k[0] * innov, x[1] + k[1] * innov, x[2] + k[2] * innov, x[3] + k[3] * innov)
+    ikh = (
+        1.0 - k[0] * h0, -k[0] * h1, -k[0] * h2, -k[0] * h3,
+        -k[1] * h0, 1.0 - k[1] * h1, -k[1] * h2, -k[1] * h3,
+        -k[2] * h0, -k[2] * h1, 1.0 - k[2] * h2, -k[2] * h3,
+        -k[3] * h0, -k[3] * h1, -k[3] * h2, 1.0 - k[3] * h3,
+    )  # fmt: skip
+    return xn, _joseph(_mmt4(_mm4(ikh, pc), ikh), k, r_acc, _ZERO4, 0.0)
 
 
 def road_free_q(params: QuarterCarParams, dt: float, road_velocity_std: float, floor: np.ndarray) -> np.ndarray:

@@ -178,22 +178,6 @@ def _rhs(
 
 
 @njit(cache=True, inline="always")
-def derivative(
-    z_s: float,
-    v_s: float,
-    z_u: float,
-    v_u: float,
-    u: float,
-    z_r: float,
-    w_s: float,
-    w_u: float,
-    p: np.ndarray,
-) -> tuple[float, float, float, float]:
-    """Right-hand side of eq. (1)-(2); ``w_s, w_u`` are process-noise accelerations (m/s^2)."""
-    return _rhs(z_s, v_s, z_u, v_u, u, z_r, w_s, w_u, _coefficients(p))
-
-
-@njit(cache=True, inline="always")
 def _coefficients(p: np.ndarray) -> tuple[float, ...]:
     # The parameters _rhs takes, from a packed array.
     return (p[P_KS], p[P_KSN], p[P_BS], p[P_BSN], p[P_ODD], p[P_MS], p[P_MU], p[P_KT])
@@ -287,6 +271,15 @@ def lane_rows(n_sub: int) -> int:
     return L_ROAD + 2 * n_sub + 1
 
 
+@njit(cache=True, inline="always")
+def _lane_coefficients(lanes: np.ndarray, c: int) -> tuple[float, ...]:
+    # The parameters _rhs takes, from column c of a lane block (rows L_P + P_*).
+    return (
+        lanes[L_P + P_KS, c], lanes[L_P + P_KSN, c], lanes[L_P + P_BS, c], lanes[L_P + P_BSN, c],
+        lanes[L_P + P_ODD, c], lanes[L_P + P_MS, c], lanes[L_P + P_MU, c], lanes[L_P + P_KT, c],
+    )  # fmt: skip
+
+
 @njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def integrate_lanes(lanes: np.ndarray, n: int, n_sub: int, h: float) -> None:
     """:func:`integrate_period` for the first ``n`` columns (cars) of a lane block, in place.
@@ -302,14 +295,10 @@ def integrate_lanes(lanes: np.ndarray, n: int, n_sub: int, h: float) -> None:
     for j in range(n_sub):
         r = L_ROAD + 2 * j
         for c in range(n):
-            q = (
-                lanes[L_P + P_KS, c], lanes[L_P + P_KSN, c], lanes[L_P + P_BS, c], lanes[L_P + P_BSN, c],
-                lanes[L_P + P_ODD, c], lanes[L_P + P_MS, c], lanes[L_P + P_MU, c], lanes[L_P + P_KT, c],
-            )  # fmt: skip
             a0, a1, a2, a3 = _rk4(
                 lanes[L_X, c], lanes[L_X + 1, c], lanes[L_X + 2, c], lanes[L_X + 3, c],
                 lanes[L_U, c], lanes[r, c], lanes[r + 1, c], lanes[r + 2, c],
-                lanes[L_W, c], lanes[L_W + 1, c], h, q,
+                lanes[L_W, c], lanes[L_W + 1, c], h, _lane_coefficients(lanes, c),
             )  # fmt: skip
             lanes[L_X, c] = a0
             lanes[L_X + 1, c] = a1
@@ -317,13 +306,9 @@ def integrate_lanes(lanes: np.ndarray, n: int, n_sub: int, h: float) -> None:
             lanes[L_X + 3, c] = a3
     r = L_ROAD + 2 * n_sub
     for c in range(n):
-        q = (
-            lanes[L_P + P_KS, c], lanes[L_P + P_KSN, c], lanes[L_P + P_BS, c], lanes[L_P + P_BSN, c],
-            lanes[L_P + P_ODD, c], lanes[L_P + P_MS, c], lanes[L_P + P_MU, c], lanes[L_P + P_KT, c],
-        )  # fmt: skip
         _, acc, _, _ = _rhs(
             lanes[L_X, c], lanes[L_X + 1, c], lanes[L_X + 2, c], lanes[L_X + 3, c],
-            lanes[L_U, c], lanes[r, c], lanes[L_W, c], lanes[L_W + 1, c], q,
+            lanes[L_U, c], lanes[r, c], lanes[L_W, c], lanes[L_W + 1, c], _lane_coefficients(lanes, c),
         )  # fmt: skip
         lanes[L_ACC, c] = acc
 

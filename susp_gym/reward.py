@@ -56,8 +56,8 @@ def _barrier(z: float) -> float:
 
 
 @njit(cache=True)
-def reward(body_acc: float, rsd: float, rtf: float, force_frac: float, w: tuple[float, ...] | np.ndarray) -> float:
-    """Reward of one step; ``force_frac = u / F_max`` in [-1, 1], ``w`` from :func:`weights_array` (or its tuple)."""
+def reward(body_acc: float, rsd: float, rtf: float, force_frac: float, w: tuple[float, ...]) -> float:
+    """Reward of one step; ``force_frac = u / F_max`` in [-1, 1], ``w`` the weights in :data:`WEIGHT_ORDER`."""
     a = body_acc / A_REF
     t = rtf / RTF_REF
     cost = w[0] * a * a + w[1] * t * t + w[2] * force_frac * force_frac + w[3] * (_barrier(rsd) + _barrier(rtf))

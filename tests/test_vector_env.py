@@ -352,10 +352,10 @@ def test_parallel_and_serial_batch_kernels_agree():
     fixed = (envs._cfg, envs._roads, envs._road_index, envs._noise)
     runs = []
     for kernel in (core.step_batch, core.step_batch_serial):
-        st, noise_j, out, work = envs._st.copy(), envs._noise_j.copy(), envs._out.copy(), envs._work.copy()
+        st, noise_j, out = envs._st.copy(), envs._noise_j.copy(), envs._out.copy()
         active = np.arange(64) % 5 != 0  # some cars left alone
         for a in np.random.default_rng(2).uniform(-1, 1, (30, 64)):
-            kernel(st, *fixed[:3], fixed[3], noise_j, a, active, out, work)
+            kernel(st, *fixed, noise_j, a, active, out)
         runs.append((st, noise_j, out))
     for x, y in zip(*runs, strict=True):
         np.testing.assert_array_equal(x, y)

@@ -268,14 +268,13 @@ class QuarterCarActiveEnv(ControllerInterface, gym.Env):
         # 1-D names are views of its rows.
         self._st2 = np.zeros((1, core.S_SIZE))
         self._out2 = np.zeros((1, core.O_SIZE))
-        self._work2 = np.zeros((1, core.WORK_SIZE))
         self._noise = np.zeros((1, NOISE_BLOCK, cfg.n_noise))
         self._noise_j = np.full(1, NOISE_BLOCK, dtype=np.int64)
         self._action = np.zeros(1)
         self._active = np.ones(1, dtype=bool)
         self._road_index = np.zeros(1, dtype=np.int64)
         self._cfg2 = self._cfg.reshape(1, -1)
-        self._st, self._out, self._work = self._st2[0], self._out2[0], self._work2[0]
+        self._st, self._out = self._st2[0], self._out2[0]
         self._fixed_road = cfg.sample_road(np.random.default_rng(0)) if road_is_fixed(cfg.road) else None
         self._road = self._fixed_road
         self._roads = None if self._road is None else self._road.reshape(1, -1)
@@ -308,7 +307,7 @@ class QuarterCarActiveEnv(ControllerInterface, gym.Env):
     def __setstate__(self, state: dict[str, Any]) -> None:
         # Pickle copies each array on its own: make the 1-D names views of the one-car batch again.
         self.__dict__.update(state)
-        self._st, self._out, self._work = self._st2[0], self._out2[0], self._work2[0]
+        self._st, self._out = self._st2[0], self._out2[0]
         self._cfg2 = self._cfg.reshape(1, -1)
         self._roads = None if self._road is None else self._road.reshape(1, -1)
 
@@ -356,7 +355,6 @@ class QuarterCarActiveEnv(ControllerInterface, gym.Env):
             self._action,
             self._active,
             self._out2,
-            self._work2,
         )
         out = self._out
         st = self._st

@@ -131,7 +131,6 @@ class QuarterCarVectorEnv(ControllerInterface, VectorEnv):
         self._cfg = np.tile(cfg.vector(), (n, 1))
         self._st = np.zeros((n, core.S_SIZE))
         self._out = np.zeros((n, core.O_SIZE))
-        self._work = np.zeros((n, core.WORK_SIZE))
         self._noise = np.zeros((n, NOISE_BLOCK, cfg.n_noise))
         self._noise_j = np.full(n, NOISE_BLOCK, dtype=np.int64)
         if road_is_fixed(cfg.road):
@@ -256,7 +255,6 @@ class QuarterCarVectorEnv(ControllerInterface, VectorEnv):
             a,
             active,
             self._out,
-            self._work,
         )
         st = self._st
         out = self._out.copy()
