@@ -8,14 +8,14 @@ from the same code.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
 import gymnasium as gym
 import numpy as np
 
-from susp_gym.envs.config import EnvConfig
+from susp_gym import episode_steps
 from susp_gym.metrics import Trajectory, aggregate, episode_metrics
 
 
@@ -69,18 +69,34 @@ def rollout(env: gym.Env, policy: Policy, seed: int | None = None, deterministic
             break
         if truncated:
             break
+    return _trajectory(
+        base.dt, state[:n], estimate[:n], scalars[:n], measurement[:n], failed, diverged, reset_info.get("params")
+    )
+
+
+def _trajectory(
+    dt: float,
+    state: np.ndarray,
+    estimate: np.ndarray,
+    scalars: np.ndarray,
+    measurement: np.ndarray,
+    failed: bool,
+    diverged: bool,
+    params: Any,
+) -> Trajectory:
+    # The record of one episode; scalars' columns: road, body_acc, force, rsd, rtf, reward.
     return Trajectory(
-        dt=base.dt,
-        state=state[:n],
-        estimate=estimate[:n],
-        road=scalars[:n, 0],
-        body_acc=scalars[:n, 1],
-        force=scalars[:n, 2],
-        rsd=scalars[:n, 3],
-        rtf=scalars[:n, 4],
-        reward=scalars[:n, 5],
-        failed=failed,
-        extra={"measurement": measurement[:n], "diverged": diverged, "params": reset_info.get("params")},
+        dt=dt,
+        state=state,
+        estimate=estimate,
+        road=scalars[:, 0],
+        body_acc=scalars[:, 1],
+        force=scalars[:, 2],
+        rsd=scalars[:, 3],
+        rtf=scalars[:, 4],
+        reward=scalars[:, 5],
+        failed=bool(failed),
+        extra={"measurement": measurement, "diverged": bool(diverged), "params": params},
     )
 
 
@@ -94,6 +110,58 @@ class EvaluationResult:
     trajectory: Trajectory
 
 
+def run_episodes(
+    make_policy: Callable[[gym.Env], Policy],
+    seeds: Sequence[int],
+    env_kwargs: Mapping[str, Any] | None = None,
+    env_id: str = "QuarterCarActive-v0",
+    progress: Callable[[int], None] | None = None,
+    batch_size: int | None = 256,
+) -> Iterator[Trajectory]:
+    """One episode of the policy per seed, in order: the one evaluation loop (:func:`evaluate`, the robustness suite).
+
+    Several episodes run as the cars of the batched env, ``batch_size`` at a
+    time, through :func:`rollout_batch`: car ``i`` is the single env seeded
+    ``seeds[i]``, so the episodes are :func:`rollout`'s (to float rounding in a
+    learned policy's batched forward pass). The episode is as long as the road
+    (``max_episode_steps`` from :func:`susp_gym.episode_steps` unless given).
+
+    Args:
+        make_policy: Builds the policy from a single env (a controller reads the
+            env's nominal model, ``dt`` and ``max_force``; an agent ignores it).
+        seeds: One ``reset`` seed per episode.
+        env_kwargs: Passed to ``gym.make``.
+        env_id: Registered env id.
+        progress: Called with the number of episodes just finished.
+        batch_size: Most cars per batched run; ``None`` runs the episodes one by one
+            in a single env (for a policy that cannot take a batch of observations).
+    """
+    if batch_size is not None and (isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1):
+        raise ValueError(f"batch_size must be None or an integer >= 1, got {batch_size!r}")
+    seeds = [int(s) for s in seeds]
+    kwargs = dict(env_kwargs or {})
+    # The registered TimeLimit is 1500 steps; a longer episode (shorter dt, longer road) needs its own.
+    kwargs.setdefault("max_episode_steps", episode_steps(**kwargs))
+    env = gym.make(env_id, **kwargs)
+    try:
+        policy = make_policy(env)
+        batched = batch_size is not None and len(seeds) > 1 and gym.spec(env_id).vector_entry_point is not None
+        chunk = batch_size if batched else 1
+        for start in range(0, len(seeds), chunk):
+            part = seeds[start : start + chunk]
+            if batched:
+                envs = gym.make_vec(env_id, num_envs=len(part), vectorization_mode="vector_entry_point", **kwargs)
+                trajectories = rollout_batch(envs, policy, seed=part)
+                envs.close()
+            else:
+                trajectories = [rollout(env, policy, seed=part[0])]
+            if progress is not None:
+                progress(len(trajectories))
+            yield from trajectories
+    finally:
+        env.close()
+
+
 def evaluate(
     name: str,
     make_policy: Callable[[gym.Env], Policy],
@@ -104,12 +172,7 @@ def evaluate(
     progress: Callable[[int], None] | None = None,
     batch_size: int | None = 256,
 ) -> EvaluationResult:
-    """Score a policy over ``episodes`` noise realisations with seeds ``seed, seed + 1, ...``.
-
-    Several episodes run as the cars of the batched env, ``batch_size`` at a
-    time, through :func:`rollout_batch`: car ``i`` is the single env seeded
-    ``seed + i``, so the numbers are :func:`rollout`'s (to float rounding in
-    a learned policy's batched forward pass).
+    """Score a policy over ``episodes`` noise realisations with seeds ``seed, seed + 1, ...`` (:func:`run_episodes`).
 
     Args:
         name: Label of the policy in tables.
@@ -125,45 +188,16 @@ def evaluate(
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
-    if batch_size is not None and (isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1):
-        raise ValueError(f"batch_size must be None or an integer >= 1, got {batch_size!r}")
-    kwargs = dict(env_kwargs or {})
-    # The registered TimeLimit is 1500 steps; a longer episode (shorter dt, longer road) needs its own.
-    if "max_episode_steps" not in kwargs:
-        kwargs["max_episode_steps"] = EnvConfig.from_kwargs(dict(kwargs)).n_steps
-    env = gym.make(env_id, **kwargs)
-    policy = make_policy(env)
     rows: list[dict[str, float]] = []
     first: Trajectory | None = None
-    batched = batch_size is not None and episodes > 1 and gym.spec(env_id).vector_entry_point is not None
-    for start in range(0, episodes, batch_size if batched else 1):
-        if batched:
-            n = min(batch_size, episodes - start)
-            envs = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
-            trajectories = rollout_batch(envs, policy, seed=[seed + start + i for i in range(n)])
-            envs.close()
-        else:
-            trajectories = [rollout(env, policy, seed=seed + start)]
-        for traj in trajectories:
-            rows.append(episode_metrics(traj))
-            if first is None:
-                first = traj
-        if progress is not None:
-            progress(len(trajectories))
-    env.close()
+    for traj in run_episodes(
+        make_policy, range(seed, seed + episodes), env_kwargs, env_id=env_id, progress=progress, batch_size=batch_size
+    ):
+        rows.append(episode_metrics(traj))
+        if first is None:
+            first = traj
     assert first is not None
     return EvaluationResult(name=name, episodes=rows, summary=aggregate(rows), trajectory=first)
-
-
-def summarize_table(results: Sequence[EvaluationResult], keys: Sequence[str]) -> list[dict[str, Any]]:
-    """Rows ``{"policy": name, key: mean, key_std: std, ...}`` for a table or ``metrics.json``."""
-    table = []
-    for res in results:
-        row: dict[str, Any] = {"policy": res.name}
-        for k, v in res.summary.items():
-            row[k] = v
-        table.append(row)
-    return table
 
 
 def rollout_batch(envs: Any, policy: Policy, seed: int | Sequence[int], deterministic: bool = True) -> list[Trajectory]:
@@ -213,22 +247,17 @@ def rollout_batch(envs: Any, policy: Policy, seed: int | Sequence[int], determin
         failed |= running & terminated
         diverged |= running & info["diverged"]
         running &= ~ended
-    trajectories = []
-    for i in range(n_cars):
-        n = length[i]
-        trajectories.append(
-            Trajectory(
-                dt=base.dt,
-                state=state[:n, i].copy(),
-                estimate=estimate[:n, i].copy(),
-                road=scalars[:n, i, 0].copy(),
-                body_acc=scalars[:n, i, 1].copy(),
-                force=scalars[:n, i, 2].copy(),
-                rsd=scalars[:n, i, 3].copy(),
-                rtf=scalars[:n, i, 4].copy(),
-                reward=scalars[:n, i, 5].copy(),
-                failed=bool(failed[i]),
-                extra={"measurement": measurement[:n, i].copy(), "diverged": bool(diverged[i]), "params": params[i]},
-            )
+    # Copies: each car's record must not keep the whole batch's arrays alive.
+    return [
+        _trajectory(
+            base.dt,
+            state[: length[i], i].copy(),
+            estimate[: length[i], i].copy(),
+            scalars[: length[i], i].copy(),
+            measurement[: length[i], i].copy(),
+            failed[i],
+            diverged[i],
+            params[i],
         )
-    return trajectories
+        for i in range(n_cars)
+    ]

@@ -33,7 +33,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from susp_gym.evaluation import Policy, rollout, rollout_batch
+from susp_gym.envs.config import EnvConfig
+from susp_gym.evaluation import Policy, run_episodes
 from susp_gym.metrics import episode_metrics
 from susp_gym.randomization import relative_deviation
 
@@ -180,8 +181,6 @@ def run_suite(
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     if not roads:
         raise ValueError("roads must name at least one road")
-    if batch_size is not None and (isinstance(batch_size, bool) or int(batch_size) != batch_size or batch_size < 1):
-        raise ValueError(f"batch_size must be None or an integer >= 1, got {batch_size!r}")
     kwargs = dict(env_kwargs or {})
     for reserved in ("road", "randomize"):
         if reserved in kwargs:
@@ -200,45 +199,21 @@ def run_suite(
         if not index:
             continue
         env_kwargs_j = {"road": road, "randomize": randomize, **kwargs}
-        probe = gym.make(env_id, **env_kwargs_j)
-        ranges = probe.unwrapped.config.param_ranges
-        nominal = probe.unwrapped.nominal_params
-        vectorized = batch_size is not None and probe.spec is not None and probe.spec.vector_entry_point is not None
-        chunks = [index[k : k + batch_size] for k in range(0, len(index), batch_size)] if vectorized else [index]
-        used_vector |= vectorized
-        for chunk in chunks:
-            env = (
-                gym.make_vec(env_id, num_envs=len(chunk), vectorization_mode="vector_entry_point", **env_kwargs_j)
-                if vectorized
-                else probe
-            )
-            for name in names:
-                t0 = time.perf_counter()
-                policy = policies[name](env)
-                if vectorized:
-                    trajs = rollout_batch(env, policy, seed=[seed + i for i in chunk])
-                    if progress is not None:
-                        progress(len(chunk))
-                else:
-                    trajs = []
-                    for i in chunk:
-                        trajs.append(rollout(env, policy, seed=seed + i))
-                        if progress is not None:
-                            progress(1)
-                seconds[name] += time.perf_counter() - t0
-                for i, traj in zip(chunk, trajs, strict=True):
-                    # A diverged episode records values up to 1e300: its RMS overflows to inf, as it should.
-                    with np.errstate(over="ignore", invalid="ignore"):
-                        m = episode_metrics(traj)
-                    rec = records[i]
-                    rec[name] = {k: m[k] for k in SUITE_METRICS}
-                    rec[name]["failed"] = bool(m["failed"])
-                    rec[name]["diverged"] = bool(traj.extra.get("diverged", False))
-                    if name == REFERENCE and traj.extra.get("params") is not None:
-                        rec["params"] = relative_deviation(traj.extra["params"], nominal)
-            if env is not probe:
-                env.close()
-        probe.close()
+        cfg = EnvConfig.from_kwargs(dict(env_kwargs_j))
+        ranges = cfg.param_ranges
+        used_vector |= batch_size is not None and len(index) > 1 and gym.spec(env_id).vector_entry_point is not None
+        for name in names:
+            t0 = time.perf_counter()
+            trajs = run_episodes(policies[name], [seed + i for i in index], env_kwargs_j, env_id, progress, batch_size)
+            for i, traj in zip(index, trajs, strict=True):
+                m = episode_metrics(traj)
+                rec = records[i]
+                rec[name] = {k: m[k] for k in SUITE_METRICS}
+                rec[name]["failed"] = bool(m["failed"])
+                rec[name]["diverged"] = bool(traj.extra.get("diverged", False))
+                if name == REFERENCE and traj.extra.get("params") is not None:
+                    rec["params"] = relative_deviation(traj.extra["params"], cfg.nominal_params)
+            seconds[name] += time.perf_counter() - t0
     config = {
         "suite": "robustness",
         "episodes": episodes,
@@ -407,8 +382,6 @@ def run_cli(
     progress: bool = True,
 ) -> RobustnessResult:
     """What ``python evaluate.py --suite robustness`` does: run, print the table, write json and plot."""
-    import time
-
     from tqdm import tqdm
 
     names = list(policies)

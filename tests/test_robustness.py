@@ -206,6 +206,21 @@ def test_batched_suite_equals_single_env_suite() -> None:
     assert batched.to_json()["episodes"] == single.to_json()["episodes"]
 
 
+def test_suite_episodes_run_to_the_end_of_a_road_longer_than_the_time_limit() -> None:
+    # 16 s at 100 Hz is 1600 steps, past the registered TimeLimit of 1500: the suite must run the
+    # whole road, as evaluate() does (it once stopped every episode at 1500 steps).
+    from susp_gym.evaluation import evaluate
+    from susp_gym.robustness import run_suite
+
+    kwargs = {"episode_seconds": 16.0}
+    res = run_suite({"passive": lambda env: _Gain(np.zeros(4))}, episodes=1, seed=3, roads=("sine",), env_kwargs=kwargs)
+    ref = evaluate(
+        "passive", lambda env: _Gain(np.zeros(4)), {"road": "sine", "randomize": True, **kwargs}, episodes=1, seed=3
+    )
+    assert ref.trajectory.body_acc.size == 1600
+    assert res.episodes[0]["passive"]["rms_acc"] == pytest.approx(ref.episodes[0]["rms_acc"], rel=1e-12)
+
+
 # --------------------------------------------------------------------------- #
 # Actuator realism
 # --------------------------------------------------------------------------- #
