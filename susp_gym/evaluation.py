@@ -70,7 +70,15 @@ def rollout(env: gym.Env, policy: Policy, seed: int | None = None, deterministic
         if truncated:
             break
     return _trajectory(
-        base.dt, state[:n], estimate[:n], scalars[:n], measurement[:n], failed, diverged, reset_info.get("params")
+        base.dt,
+        state[:n],
+        estimate[:n],
+        scalars[:n],
+        measurement[:n],
+        failed,
+        diverged,
+        reset_info.get("params"),
+        base.filter_mode == "road_free",
     )
 
 
@@ -83,6 +91,7 @@ def _trajectory(
     failed: bool,
     diverged: bool,
     params: Any,
+    relative_estimate: bool,
 ) -> Trajectory:
     # The record of one episode; scalars' columns: road, body_acc, force, rsd, rtf, reward.
     return Trajectory(
@@ -96,6 +105,7 @@ def _trajectory(
         rtf=scalars[:, 4],
         reward=scalars[:, 5],
         failed=bool(failed),
+        relative_estimate=relative_estimate,
         extra={"measurement": measurement, "diverged": bool(diverged), "params": params},
     )
 
@@ -258,6 +268,7 @@ def rollout_batch(envs: Any, policy: Policy, seed: int | Sequence[int], determin
             failed[i],
             diverged[i],
             params[i],
+            base.filter_mode == "road_free",
         )
         for i in range(n_cars)
     ]

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from susp_gym.evaluation import EvaluationResult
+from susp_gym.kalman import RELATIVE_STATE_NAMES
 from susp_gym.plant import STATE_NAMES, STATE_UNITS
 
 FIGURE_FILES: tuple[str, ...] = (
@@ -80,10 +81,10 @@ def save_figures(
     fig = Figure(figsize=(9, 5.5), layout="constrained")
     axes = fig.subplots(2, 2, sharex=True)
     for i, ax in enumerate(axes.flat):
-        ax.plot(traj.time, traj.state[:, i], lw=1.2, label="true")
+        ax.plot(traj.time, traj.truth[:, i], lw=1.2, label="true")
         ax.plot(traj.time, traj.estimate[:, i], lw=0.8, ls="--", label="Kalman estimate")
         ax.set_ylabel(f"{STATE_LABELS[i]} ({STATE_UNITS[i]})")
-        ax.set_title(f"{STATE_NAMES[i]}", fontsize=9)
+        ax.set_title(f"{(RELATIVE_STATE_NAMES if traj.relative_estimate else STATE_NAMES)[i]}", fontsize=9)
         ax.grid(alpha=0.3)
     for ax in axes[1]:
         ax.set_xlabel("time (s)")

@@ -40,10 +40,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from susp_gym.comfort import comfort_band, vdv, wk_weight
+from susp_gym.kalman import to_relative
 from susp_gym.plant import STATE_NAMES
 
 TABLE3_KEYS: tuple[str, ...] = ("peak_acc", "rms_acc", "peak_rsd", "peak_rtf", "rms_rtf")
-ESTIMATION_KEYS: tuple[str, ...] = tuple(f"{kind}_err_{s}" for kind in ("peak", "rms") for s in STATE_NAMES)
 
 
 @dataclass
@@ -61,6 +61,8 @@ class Trajectory:
         rtf: Relative tire force, (n,).
         reward: Env reward per step, (n,).
         failed: The episode ended by termination (travel limit or divergence).
+        relative_estimate: The estimate is the road-free filter's, in relative coordinates
+            ``[z_s - z_u, z_s', z_u - z_r, z_u']``; errors are taken against the truth in them.
         extra: Anything else a caller wants to keep (not scored).
     """
 
@@ -74,7 +76,13 @@ class Trajectory:
     rtf: np.ndarray
     reward: np.ndarray
     failed: bool = False
+    relative_estimate: bool = False
     extra: dict = field(default_factory=dict)
+
+    @property
+    def truth(self) -> np.ndarray:
+        """The true state in the estimate's coordinates (absolute, or relative to body, wheel and road)."""
+        return to_relative(self.state, self.road) if self.relative_estimate else np.asarray(self.state)
 
     @property
     def time(self) -> np.ndarray:
@@ -115,7 +123,7 @@ def episode_metrics(traj: Trajectory) -> dict[str, float]:
         out["wk_rms_acc"] = _rms(a_w)
         out["vdv"] = vdv(a_w, fs_w)
     out["comfort_band"] = comfort_band(out["wk_rms_acc"])
-    err = np.asarray(traj.state) - np.asarray(traj.estimate)
+    err = traj.truth - np.asarray(traj.estimate)
     for i, name in enumerate(STATE_NAMES):
         out[f"peak_err_{name}"] = _peak(err[:, i]) if err.size else float("nan")
         out[f"rms_err_{name}"] = _rms(err[:, i]) if err.size else float("nan")

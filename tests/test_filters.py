@@ -197,3 +197,18 @@ def test_classical_controllers_work_from_the_road_free_filter() -> None:
         m = episode_metrics(rollout(env, CONTROLLERS[name].from_env(env), seed=0))
         assert not m["failed"], name
         assert m["rms_acc"] < 0.9 * passive["rms_acc"], (name, m["rms_acc"], passive["rms_acc"])
+
+
+def test_road_free_estimation_errors_are_scored_in_the_filters_coordinates() -> None:
+    # The road-free observation is relative ([z_s - z_u, z_s', z_u - z_r, z_u']): its errors must be
+    # taken against the truth in those coordinates (they were once taken against the absolute state,
+    # which scored |z_u| as the deflection's error). docs/ROBUSTNESS.md's table, road-free row.
+    from baselines import CONTROLLERS
+    from susp_gym.evaluation import evaluate
+
+    res = evaluate("passive", CONTROLLERS["passive"].from_env, {"filter": "road_free"}, episodes=1, seed=1)
+    m = res.episodes[0]
+    assert res.trajectory.relative_estimate
+    assert m["rms_err_z_s"] == pytest.approx(7.2e-4, rel=0.05)
+    assert m["rms_err_z_u"] == pytest.approx(6.1e-4, rel=0.05)
+    assert m["rms_err_z_s_dot"] == pytest.approx(0.0213, rel=0.05)
