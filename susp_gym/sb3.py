@@ -27,8 +27,9 @@ from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
 from susp_gym import EPISODE_STEPS, core
-from susp_gym.envs.quarter_car_vector import QuarterCarVectorEnv
+from susp_gym.envs.quarter_car_vector import QuarterCarVectorEnv, step_columns
 
+# The scalar keys of quarter_car_vector.step_columns.
 INFO_KEYS: tuple[str, ...] = ("body_acc", "force", "rsd", "rtf", "road", "diverged", "travel_exceeded")
 """Per-step quantities :class:`QuarterCarSB3VecEnv` can copy into each env's info dict (``info_keys``)."""
 
@@ -75,12 +76,12 @@ class QuarterCarSB3VecEnv(VecEnv):
         self._actions = self.venv._actions(actions, self._all)
 
     def step_wait(self) -> VecEnvStepReturn:
-        obs, _, out, terminated, truncated = self.venv._advance(self._actions, self._all)
+        obs, _, out, terminated, truncated, diverged = self.venv._advance(self._actions, self._all)
         rewards = out[:, core.O_REWARD].astype(np.float32)
         dones = terminated | truncated
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
         if self.info_keys:
-            columns = _info_columns(out)
+            columns = step_columns(out, terminated, diverged)
             for key in self.info_keys:
                 values = columns[key].tolist()
                 for i in range(self.num_envs):
@@ -122,19 +123,6 @@ class QuarterCarSB3VecEnv(VecEnv):
 
     def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
         return [False for _ in self._indices(indices)]
-
-
-def _info_columns(out: np.ndarray) -> dict[str, np.ndarray]:
-    status = out[:, core.O_STATUS]
-    return {
-        "body_acc": out[:, core.O_ACC],
-        "force": out[:, core.O_FORCE],
-        "rsd": out[:, core.O_RSD],
-        "rtf": out[:, core.O_RTF],
-        "road": out[:, core.O_ZR],
-        "diverged": status == core.STATUS_DIVERGED,
-        "travel_exceeded": status == core.STATUS_TRAVEL,
-    }
 
 
 def make_sb3_vec_env(

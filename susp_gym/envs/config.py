@@ -19,8 +19,7 @@ from susp_gym.kalman import DEFAULT_ROAD_FREE_Q_FLOOR, DEFAULT_ROAD_VELOCITY_STD
 from susp_gym.params import DAMPER_FORMS, N_PARAMS, QuarterCarParams
 from susp_gym.randomization import parse_ranges, sample_params
 from susp_gym.reward import WEIGHT_ORDER, weights_array
-from susp_gym.road import DEFAULT_SPEED, Road, build_road
-from susp_gym.road import ROAD_NAMES as ROAD_NAMES  # re-exported: the names `road` accepts
+from susp_gym.road import DEFAULT_SPEED, build_road
 from susp_gym.sensors import DEFAULT_SENSOR_STD
 from susp_gym.validation import check_positive
 
@@ -38,19 +37,6 @@ OBS_BOUND_VEL = 10.0  # m/s
 FILTER_MODES: tuple[str, ...] = ("known_road", "road_free")
 # m/s (216 km/h): at 2.83 cycles/m, ISO 8608's shortest wave, that is 170 Hz, which 1 ms RK4 still resolves
 MAX_SPEED = 60.0
-
-
-def make_road(
-    road: Any, episode_seconds: float | None, speed: float = DEFAULT_SPEED, road_options: dict[str, Any] | None = None
-) -> Road:
-    """Resolve the ``road`` option to a :class:`Road` (see :func:`susp_gym.road.build_road`).
-
-    ``road`` is a :class:`Road`, a name from ``ROAD_NAMES`` (``"paper"``,
-    ``"iso8608-A"`` .. ``"iso8608-H"``, ``"bump"``, ``"pothole"``, ``"sine"``), an
-    array of (time, height) or the path of a CSV file; a bad one raises
-    ``ValueError`` listing what is accepted.
-    """
-    return build_road(road, speed=speed, episode_seconds=episode_seconds, options=road_options)
 
 
 def _vector(name: str, value: Any, n: int, unit: str, allow_zero: bool = True) -> np.ndarray:
@@ -126,7 +112,10 @@ class EnvConfig:
         self.speed = check_positive("speed", self.speed, "m/s")
         if self.speed > MAX_SPEED:
             raise ValueError(f"speed must be <= {MAX_SPEED} m/s, got {self.speed}")
-        self.road = make_road(self.road, self.episode_seconds, self.speed, self.road_options)
+        # A Road, a name of road.ROAD_NAMES, (time, height) samples or a CSV path (road.build_road).
+        self.road = build_road(
+            self.road, speed=self.speed, episode_seconds=self.episode_seconds, options=self.road_options
+        )
         self.sensor_std = _vector("sensor_std", self.sensor_std, 2, "m and m/s", allow_zero=False)
         self.process_std = _vector("process_std", self.process_std, 2, "m/s^2")
         if self.kf_r is None:
@@ -188,8 +177,12 @@ class EnvConfig:
 
     def road_grid(self) -> np.ndarray:
         """Times (s) at which the road is sampled: every ``h / 2`` over the episode."""
-        n = 2 * self.n_sub * self.n_steps + 1
-        return np.arange(n) * (self.h / 2.0)
+        return np.arange(self.road_samples) * (self.h / 2.0)
+
+    @property
+    def road_samples(self) -> int:
+        """Road samples per episode: every ``h / 2`` s, both ends included."""
+        return 2 * self.n_sub * self.n_steps + 1
 
     def sample_road(self, rng: np.random.Generator) -> np.ndarray:
         """Draw the road's realisation for an episode and sample it on :meth:`road_grid`."""
@@ -221,7 +214,7 @@ class EnvConfig:
         c[core.C_KF_Q : core.C_KF_Q + 4] = self.kf_q
         c[core.C_KF_R : core.C_KF_R + 2] = self.kf_r
         c[core.C_RW : core.C_RW + len(WEIGHT_ORDER)] = self.reward_weights_array
-        c[core.C_P_TRUE : core.C_P_TRUE + N_PARAMS] = self.params.as_array()
+        self.pack_true_params(c, self.params)
         c[core.C_P_NOM : core.C_P_NOM + N_PARAMS] = self.nominal_params.as_array()
         c[core.C_BOUND_POS] = OBS_BOUND_POS
         c[core.C_BOUND_VEL] = OBS_BOUND_VEL

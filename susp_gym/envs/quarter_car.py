@@ -321,7 +321,7 @@ class QuarterCarActiveEnv(ControllerInterface, gym.Env):
         from susp_gym.rendering import render_frame
 
         t = self._st[core.S_K] * self.dt
-        grid = np.arange(self._road.size) * (self.config.h / 2.0)
+        grid = self.config.road_grid()
         return render_frame(
             self._st[core.S_X : core.S_X + 4], t, grid, self._road, self._out[core.O_FORCE] / self.max_force
         )

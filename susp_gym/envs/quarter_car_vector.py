@@ -21,6 +21,20 @@ from susp_gym.params import QuarterCarParams
 PARALLEL_MIN_ENVS = 64
 
 
+def step_columns(out: np.ndarray, terminated: np.ndarray, diverged: np.ndarray) -> dict[str, np.ndarray]:
+    """The per-car step quantities of an ``info`` dict, as views of the kernel's outputs ``out`` (N, O_SIZE)."""
+    return {
+        "road": out[:, core.O_ZR],
+        "body_acc": out[:, core.O_ACC],
+        "force": out[:, core.O_FORCE],
+        "rsd": out[:, core.O_RSD],
+        "rtf": out[:, core.O_RTF],
+        "measurement": out[:, core.O_Y : core.O_Y + 2],
+        "diverged": diverged,
+        "travel_exceeded": terminated & ~diverged,
+    }
+
+
 class QuarterCarVectorEnv(ControllerInterface, VectorEnv):
     """
     ## Description
@@ -139,7 +153,7 @@ class QuarterCarVectorEnv(ControllerInterface, VectorEnv):
             self._road_index = np.zeros(n, dtype=np.int64)
         else:
             self._fixed_road = None
-            self._roads = np.zeros((n, 2 * cfg.n_sub * cfg.n_steps + 1))
+            self._roads = np.zeros((n, cfg.road_samples))
             self._road_index = np.arange(n, dtype=np.int64)
         self._p0 = np.array(DEFAULT_KF_P0)
         self._zeros = np.zeros(4)
@@ -228,11 +242,11 @@ class QuarterCarVectorEnv(ControllerInterface, VectorEnv):
 
     def _advance(
         self, a: np.ndarray, active: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Step the ``active`` cars once, without autoreset.
 
         Returns:
-            ``(obs, state, out, terminated, truncated)``; rows of inactive cars
+            ``(obs, state, out, terminated, truncated, diverged)``; rows of inactive cars
             hold their current observation and state, zero outputs and ``False`` flags.
         """
         if self._rngs is None:
@@ -272,41 +286,27 @@ class QuarterCarVectorEnv(ControllerInterface, VectorEnv):
         if diverged.any():
             rows = np.flatnonzero(diverged)
             obs[rows], state[rows], out[rows] = sanitize_diverged(obs[rows], state[rows], out[rows])
-        return obs, state, out, terminated, truncated
+        return obs, state, out, terminated, truncated, diverged
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         reset_mask = self._prev_done
         active = ~reset_mask
         a = self._actions(actions, active)
-        if self._rngs is None:
-            raise RuntimeError("call reset() before step()")
         reset_index = np.flatnonzero(reset_mask)
         if reset_index.size:
             self._reset_cars(reset_index)
-        obs, state, out, terminated, truncated = self._advance(a, active)
-        status = out[:, core.O_STATUS]
-        road = out[:, core.O_ZR]
+        obs, state, out, terminated, truncated, diverged = self._advance(a, active)
         if reset_index.size:
-            road[reset_index] = self._roads[self._road_index[reset_index], 0]
+            out[reset_index, core.O_ZR] = self._roads[self._road_index[reset_index], 0]
         self._prev_done = terminated | truncated
         every = np.ones(self.num_envs, dtype=bool)
-        info: dict[str, Any] = {
-            "state": state,
-            "_state": every,
-            "road": road,
-            "_road": every,
-            "body_acc": out[:, core.O_ACC],
-            "force": out[:, core.O_FORCE],
-            "rsd": out[:, core.O_RSD],
-            "rtf": out[:, core.O_RTF],
-            "measurement": out[:, core.O_Y : core.O_Y + 2],
-            **({"accelerometer": out[:, core.O_Y_ACC]} if self.config.accelerometer_std is not None else {}),
-            "diverged": status == core.STATUS_DIVERGED,
-            "travel_exceeded": status == core.STATUS_TRAVEL,
-        }
-        for key in ("body_acc", "force", "rsd", "rtf", "measurement", "diverged", "travel_exceeded"):
+        info: dict[str, Any] = {"state": state, "_state": every}
+        for key, value in step_columns(out, terminated, diverged).items():
+            info[key] = value
             info["_" + key] = active
-        if "accelerometer" in info:
+        info["_road"] = every  # a car that was reset reports its road at the start
+        if self.config.accelerometer_std is not None:
+            info["accelerometer"] = out[:, core.O_Y_ACC]
             info["_accelerometer"] = active
         if reset_index.size:
             info["params"] = self._params_array(reset_index)
