@@ -37,6 +37,15 @@ class Road(ABC):
     def reset(self, rng: np.random.Generator) -> None:  # noqa: B027 (deliberately a no-op)
         """Draw a new realisation from ``rng``; deterministic roads ignore it."""
 
+    @property
+    def is_random(self) -> bool:
+        """Whether :meth:`reset` draws a new realisation (by default: whether the class overrides it).
+
+        A road that is not random is the same every episode: the envs sample it
+        once and a batch shares it (sampling on the physics grid takes milliseconds).
+        """
+        return type(self).reset is not Road.reset
+
     @abstractmethod
     def height(self, t: np.ndarray) -> np.ndarray:
         """Road height (m) at times ``t`` (s), same shape as ``t``."""
@@ -307,6 +316,11 @@ class ISO8608Road(Road):
         """Draw a new realisation from ``rng``, unless the road was given a ``seed``."""
         if self.seed is None:
             self._profile = self.generate(rng)
+
+    @property
+    def is_random(self) -> bool:
+        """A seeded road is one fixed realisation."""
+        return self.seed is None
 
     def height(self, t: np.ndarray) -> np.ndarray:
         if self._profile is None:

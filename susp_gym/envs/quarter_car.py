@@ -23,12 +23,8 @@ _SANITIZED_OUTPUTS = [core.O_ACC, core.O_RSD, core.O_RTF, core.O_REWARD]
 
 
 def road_is_fixed(road: Road) -> bool:
-    """Whether ``road`` draws nothing in ``reset`` (it keeps :meth:`Road.reset`, the no-op).
-
-    Such a road is the same every episode, so the envs sample it once instead of
-    at every reset (sampling the paper road on the physics grid takes milliseconds).
-    """
-    return type(road).reset is Road.reset
+    """Whether ``road`` is the same every episode (:attr:`Road.is_random` false): the envs sample it once."""
+    return not road.is_random
 
 
 def draw_episode(
