@@ -19,7 +19,7 @@ import numpy as np
 from scipy.fft import irfft, next_fast_len
 from scipy.signal import lfilter, welch
 
-from susp_gym.validation import check_positive
+from susp_gym.validation import check_nonnegative, check_positive
 
 
 class Road(ABC):
@@ -77,9 +77,7 @@ class PaperRoad(Road):
     A2 = 0.1332
 
     def __init__(self, duration: float = 15.0) -> None:
-        if not np.isfinite(duration) or duration <= 0:
-            raise ValueError(f"duration must be > 0 s, got {duration}")
-        self.duration = float(duration)
+        self.duration = check_positive("duration", duration, "s")
 
     def height(self, t: np.ndarray) -> np.ndarray:
         t = np.asarray(t, dtype=np.float64)
@@ -148,15 +146,6 @@ def _iso_class(road_class: str) -> str:
     if not isinstance(road_class, str) or road_class.upper() not in ISO8608_CLASSES:
         raise ValueError(f"road_class must be one of {list(ISO8608_CLASSES)}, got {road_class!r}")
     return road_class.upper()
-
-
-def _check_nonnegative(name: str, value: Any, unit: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError(f"{name} must be a number in {unit}, got {value!r}")
-    value = float(value)
-    if not (math.isfinite(value) and value >= 0):
-        raise ValueError(f"{name} must be a finite number >= 0 {unit}, got {value}")
-    return value
 
 
 def _fade(t: np.ndarray, fade_in: float) -> np.ndarray:
@@ -247,7 +236,7 @@ class ISO8608Road(Road):
             raise ValueError(
                 f"dx must be <= 0.25 / n_max = {0.25 / self.n_max:.4g} m (4 points per shortest wave), got {self.dx}"
             )
-        self.fade_in = _check_nonnegative("fade_in", fade_in, "s")
+        self.fade_in = check_nonnegative("fade_in", fade_in, "s")
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
             raise ValueError(f"seed must be None or an integer >= 0, got {seed!r}")
         self.seed = None if seed is None else int(seed)
@@ -270,7 +259,7 @@ class ISO8608Road(Road):
         if self.method == "filtered_noise":
             return self.gd0 * ISO8608_N0**2 / (n**2 + ISO8608_N00**2)
         inside = (n >= self.n_min) & (n <= self.n_max)
-        return np.where(inside, self.gd0 * (np.where(inside, n, 1.0) / ISO8608_N0) ** -ISO8608_WAVINESS, 0.0)
+        return np.where(inside, iso8608_psd(np.where(inside, n, 1.0), self.road_class), 0.0)
 
     def profile_length(self) -> float:
         """Length (m) of road needed for the episode, ``speed * duration`` plus a margin.
@@ -444,7 +433,7 @@ class BumpRoad(Road):
         self.event_height = check_positive("height", height, "m")
         self.length = check_positive("length", length, "m")
         self.speed = check_positive("speed", speed, "m/s")
-        self.start = _check_nonnegative("start", start, "s")
+        self.start = check_nonnegative("start", start, "s")
         end = self.start + self.length / self.speed
         self.duration = end + DEFAULT_EVENT_SETTLE if duration is None else check_positive("duration", duration, "s")
 
