@@ -155,7 +155,13 @@ def wk_weight(acc: np.ndarray, fs: float, min_rate: float = DEFAULT_MIN_RATE) ->
 def rms(a: np.ndarray) -> float:
     """Root mean square of a signal (NaN when empty)."""
     a = np.asarray(a, dtype=np.float64)
-    return float(np.sqrt(np.mean(np.square(a)))) if a.size else float("nan")
+    if not a.size:
+        return float("nan")
+    # Scaled by the peak so that a diverged record (values up to 1e300) gives a finite RMS, not an overflow.
+    peak = float(np.max(np.abs(a)))
+    if peak == 0.0 or not np.isfinite(peak):
+        return peak
+    return peak * float(np.sqrt(np.mean(np.square(a / peak))))
 
 
 def vdv(a: np.ndarray, fs: float) -> float:

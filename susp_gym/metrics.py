@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from susp_gym.comfort import comfort_band, vdv, wk_weight
+from susp_gym.comfort import comfort_band, rms, vdv, wk_weight
 from susp_gym.kalman import to_relative
 from susp_gym.plant import STATE_NAMES
 
@@ -94,39 +94,28 @@ def _peak(a: np.ndarray) -> float:
     return float(np.max(np.abs(a))) if a.size else float("nan")
 
 
-def _rms(a: np.ndarray) -> float:
-    a = np.asarray(a, dtype=np.float64)
-    if not a.size:
-        return float("nan")
-    # Scaled by the peak so that a diverged record (values up to 1e300) gives a finite RMS, not an overflow.
-    peak = float(np.max(np.abs(a)))
-    if peak == 0.0 or not np.isfinite(peak):
-        return peak
-    return peak * float(np.sqrt(np.mean(np.square(a / peak))))
-
-
 def episode_metrics(traj: Trajectory) -> dict[str, float]:
     """All scalar metrics of one episode (see the module docstring for the keys)."""
     out: dict[str, float] = {
         "peak_acc": _peak(traj.body_acc),
-        "rms_acc": _rms(traj.body_acc),
+        "rms_acc": rms(traj.body_acc),
         "peak_rsd": _peak(traj.rsd),
         "peak_rtf": _peak(traj.rtf),
-        "rms_rtf": _rms(traj.rtf),
-        "rms_rsd": _rms(traj.rsd),
+        "rms_rtf": rms(traj.rtf),
+        "rms_rsd": rms(traj.rsd),
         "peak_force": _peak(traj.force),
-        "rms_force": _rms(traj.force),
+        "rms_force": rms(traj.force),
     }
     # A diverged episode records accelerations up to 1e300: its dose overflows to inf, as it should.
     with np.errstate(over="ignore", invalid="ignore"):
         a_w, fs_w = wk_weight(np.asarray(traj.body_acc, dtype=np.float64), 1.0 / traj.dt)
-        out["wk_rms_acc"] = _rms(a_w)
+        out["wk_rms_acc"] = rms(a_w)
         out["vdv"] = vdv(a_w, fs_w)
     out["comfort_band"] = comfort_band(out["wk_rms_acc"])
     err = traj.truth - np.asarray(traj.estimate)
     for i, name in enumerate(STATE_NAMES):
         out[f"peak_err_{name}"] = _peak(err[:, i]) if err.size else float("nan")
-        out[f"rms_err_{name}"] = _rms(err[:, i]) if err.size else float("nan")
+        out[f"rms_err_{name}"] = rms(err[:, i]) if err.size else float("nan")
     out["return"] = float(np.sum(traj.reward))
     out["steps"] = len(traj.body_acc)
     out["duration"] = float(len(traj.body_acc) * traj.dt)

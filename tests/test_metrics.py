@@ -65,7 +65,7 @@ def test_aggregate_mean_std_and_failure_rate():
 def test_rms_of_a_diverged_record_is_finite_without_warnings():
     import warnings
 
-    from susp_gym.metrics import _rms
+    from susp_gym.comfort import rms as _rms
 
     with warnings.catch_warnings():
         warnings.simplefilter("error")
