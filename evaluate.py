@@ -182,15 +182,16 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     results = run(names, env_kwargs, args.episodes, args.seed, progress=not args.no_progress)
     road_label = road.describe()
+    paper_road = isinstance(road, PaperRoad)
     print(f"road: {road_label}; {args.episodes} episode(s), seeds {args.seed}..{args.seed + args.episodes - 1}\n")
-    print(format_table3(results, show_paper=isinstance(road, PaperRoad)))
+    print(format_table3(results, show_paper=paper_road))
     print()
     print(format_comfort(results))
     print()
     estimator = next((r for r in results if r.name == "pismc"), results[0])
-    print(format_table2(estimator, show_paper=isinstance(road, PaperRoad)))
+    print(format_table2(estimator, show_paper=paper_road))
     if args.out is not None:
-        written = write_metrics(results, args.out, meta={"road": road_label}, paper_road=isinstance(road, PaperRoad))
+        written = write_metrics(results, args.out, meta={"road": road_label}, paper_road=paper_road)
         if not args.no_figures:
             from susp_gym.figures import save_figures
 

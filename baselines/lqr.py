@@ -29,7 +29,7 @@ import scipy.linalg
 
 from baselines.base import Controller
 from susp_gym.params import QuarterCarParams
-from susp_gym.plant import _a_matrix, effective_coefficients, linear_matrices
+from susp_gym.plant import linear_matrices, state_matrix
 
 # x_rel = T x (with z_r = 0): [z_s - z_u, z_s', z_u - z_r, z_u'] from [z_s, z_s', z_u, z_u'].
 TO_RELATIVE = np.array(
@@ -160,14 +160,13 @@ def lqr_newton(
     ``(A - B K)^T P + P (A - B K) + Q - N K - K^T N^T + K^T R K = 0``, then
     ``K <- R^-1 (B^T P + N^T)``; the iterates stay stabilising and converge
     quadratically (Kleinman, 1968). From a nearby gain a few steps reach the
-    CARE's solution to ``tol``; a 4x4 Lyapunov equation is a 16x16 linear system,
-    so this is some 30x cheaper than a Schur-based CARE solve.
+    CARE's solution to ``tol``; a 4x4 Lyapunov solve (scipy's Bartels-Stewart,
+    35 us here; the 16x16 Kronecker system took 49 us) is much cheaper than a
+    Schur-based CARE solve.
 
     Returns:
         The gain, or ``None`` if ``k0`` does not stabilise ``A`` or the iteration does not converge.
     """
-    nx = a.shape[0]
-    eye = np.eye(nx)
     r_inv = np.linalg.inv(r)
     k = k0
     if np.max(np.linalg.eigvals(a - b @ k).real) >= 0:
@@ -175,8 +174,7 @@ def lqr_newton(
     for _ in range(max_iter):
         a_k = a - b @ k
         m = q - n @ k - k.T @ n.T + k.T @ r @ k
-        lyap = np.kron(eye, a_k.T) + np.kron(a_k.T, eye)
-        p = np.linalg.solve(lyap, -m.reshape(-1, order="F")).reshape(nx, nx, order="F")
+        p = scipy.linalg.solve_continuous_lyapunov(a_k.T, -m)  # a_k^T P + P a_k + m = 0
         k_new = r_inv @ (b.T @ p + n.T)
         if np.max(np.abs(k_new - k)) <= tol * np.max(np.abs(k_new)):
             return k_new
@@ -218,10 +216,8 @@ class SDRELQR(Controller):
 
     def gain_at(self, x: np.ndarray) -> np.ndarray:
         """The absolute-state gain (4,) of the CARE solved on ``A_f(x)``."""
-        p = self.params
-        k_eff, b_eff = (float(c) for c in effective_coefficients(np.asarray(x, dtype=np.float64), p))
-        a_rel = TO_RELATIVE @ _a_matrix(k_eff, b_eff, p.m_s, p.m_u, p.k_t) @ FROM_RELATIVE
-        q, n, r = ride_cost_matrices(a_rel, p.m_s, self.weights)
+        a_rel = TO_RELATIVE @ state_matrix(np.asarray(x, dtype=np.float64), self.params) @ FROM_RELATIVE
+        q, n, r = ride_cost_matrices(a_rel, self.params.m_s, self.weights)
         k = lqr_newton(a_rel, self._b_rel, q, r, n, self._k0)
         if k is None:
             k = lqr(a_rel, self._b_rel, q, r, n)[0]

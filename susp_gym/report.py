@@ -17,6 +17,7 @@ from susp_gym.comfort import comfort_label
 from susp_gym.evaluation import EvaluationResult
 from susp_gym.metrics import TABLE3_KEYS
 from susp_gym.paper import PAPER_ROW_FOR_POLICY, TABLE2, TABLE3
+from susp_gym.plant import STATE_NAMES
 
 TABLE3_HEADERS: dict[str, str] = {
     "peak_acc": "peak z_s''",
@@ -26,7 +27,6 @@ TABLE3_HEADERS: dict[str, str] = {
     "rms_rtf": "RMS RTF",
     "peak_force": "peak |u| N",
 }
-STATE_KEYS: tuple[str, ...] = ("z_s", "z_s_dot", "z_u", "z_u_dot")
 
 
 def _cell(mean: float, std: float | None, width: int, digits: int = 4) -> str:
@@ -131,17 +131,17 @@ def format_table2(result: EvaluationResult, show_paper: bool = True) -> str:
     """
     spread = result.summary.get("episodes", 1) > 1
     width = 22 if spread else 12
-    lines = [f"{'estimation error':<24}" + "".join(n.rjust(width) for n in STATE_KEYS)]
+    lines = [f"{'estimation error':<24}" + "".join(n.rjust(width) for n in STATE_NAMES)]
     for kind in ("peak", "rms"):
         s = result.summary
         cells = []
-        for n in STATE_KEYS:
+        for n in STATE_NAMES:
             key = f"{kind}_err_{n}"
             text = f"{s[key]:.3e}" + (f"±{s[f'{key}_std']:.1e}" if spread else "")
             cells.append(text.rjust(width))
         lines.append(f"{kind + ' (' + result.name + ')':<24}" + "".join(cells))
         if show_paper:
-            paper = "".join(f"{TABLE2[kind][n]:.3e}".rjust(width) for n in STATE_KEYS)
+            paper = "".join(f"{TABLE2[kind][n]:.3e}".rjust(width) for n in STATE_NAMES)
             lines.append(f"{kind + ' (paper)':<24}" + paper)
     return "\n".join(lines)
 
