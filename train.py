@@ -145,11 +145,9 @@ def make_train_env(cfg: TrainConfig, normalize: bool, run_dir: Path | None = Non
 
     n_envs = int(cfg.n_envs or 1)
     base_seed = TRAIN_SEED_BASE + 1000 * cfg.seed
-    try:  # the native batched env (one parallel kernel call for all cars), if this version has it
-        from susp_gym.sb3 import make_sb3_vec_env
-    except ImportError:
-        make_sb3_vec_env = None
-    if make_sb3_vec_env is not None and n_envs > 1:
+    from susp_gym.sb3 import make_sb3_vec_env
+
+    if n_envs > 1:  # the native batched env: one parallel kernel call for all cars
         # Same seeds (car i: base_seed + i) and numbers as make_vec_env below; VecMonitor included.
         venv = make_sb3_vec_env(n_envs, seed=base_seed, **cfg.env_kwargs)
     else:

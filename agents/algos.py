@@ -18,7 +18,6 @@ ALGOS: tuple[str, ...] = ("sac", "td3", "ppo", "a2c", "ddpg", "tqc")
 OFF_POLICY: tuple[str, ...] = ("sac", "td3", "ddpg", "tqc")
 # Options read by train.py, not passed to the model constructor.
 TRAIN_KEYS: dict[str, Any] = {"n_envs": 1, "normalize": False, "action_noise_std": 0.0, "features": "full"}
-ACTIVATIONS = ("relu", "tanh", "elu", "leaky_relu")
 
 
 def algo_class(algo: str) -> type:
@@ -66,12 +65,12 @@ def model_kwargs(algo: str, kwargs: dict[str, Any], action_noise_std: float, n_a
     if isinstance(act, str):
         table = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU, "leaky_relu": nn.LeakyReLU}
         if act not in table:
-            raise ValueError(f"policy_kwargs.activation_fn must be one of {list(ACTIVATIONS)}, got {act!r}")
+            raise ValueError(f"policy_kwargs.activation_fn must be one of {list(table)}, got {act!r}")
         pk["activation_fn"] = table[act]
     if pk:
         out["policy_kwargs"] = pk
     if action_noise_std > 0:
-        if algo not in ("td3", "ddpg", "sac", "tqc"):
+        if algo not in OFF_POLICY:
             raise ValueError(f"action_noise_std applies to off-policy algorithms only, not {algo!r}")
         from stable_baselines3.common.noise import NormalActionNoise
 

@@ -38,10 +38,6 @@ FEATURE_SETS: dict[str, np.ndarray] = {
     "full": np.stack([_Z_S, _Z_S_DOT, _RSD, _REL_VEL]),
     "relative": np.stack([_Z_S_DOT, _RSD, _REL_VEL]),
 }
-FEATURE_NAMES: dict[str, tuple[str, ...]] = {
-    "full": ("z_s/0.1m", "z_s_dot/0.2mps", "rsd", "(z_s_dot-z_u_dot)/0.5mps"),
-    "relative": ("z_s_dot/0.2mps", "rsd", "(z_s_dot-z_u_dot)/0.5mps"),
-}
 DEFAULT_FEATURES = "full"
 
 

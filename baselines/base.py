@@ -10,6 +10,7 @@ evaluation score it exactly like a trained agent.
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 import numpy as np
@@ -80,6 +81,11 @@ class Controller:
         """Declare what the observations are: ``"known_road"`` (absolute) or ``"road_free"`` (relative)."""
         if mode not in ("known_road", "road_free"):
             raise ValueError(f"filter mode must be 'known_road' or 'road_free', got {mode!r}")
+        if mode not in self.filter_modes:
+            warnings.warn(
+                f"{self.name} is designed for filter modes {list(self.filter_modes)}; its observations are {mode!r}",
+                stacklevel=2,
+            )
         self.filter_mode = mode
 
     def initial_state(self, n_envs: int) -> np.ndarray:

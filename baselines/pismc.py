@@ -189,7 +189,7 @@ class PISMC(Controller):
         self._c_a = g.c @ a_f  # C A_f
         self._c_e = g.c @ g.e  # C E
         self._c_df = g.c @ np.array([0.0, -1.0 / params.m_s, 0.0, 1.0 / params.m_u])  # C Δf = this * f_n
-        self.closed_loop_eigenvalues = np.linalg.eigvals(closed_loop_matrix(a_f, b_f, g.c, g.e))
+        self.closed_loop_eigenvalues = g.closed_loop_eigenvalues(params)
 
     def sliding_variable(self, obs: np.ndarray, state: np.ndarray) -> np.ndarray:
         """``s`` of eq. (4) for a batch of estimates (n, 4) and integrals (n, 1)."""

@@ -13,6 +13,7 @@ from agents.agent import TRAINED_DIR, Agent
 from agents.algos import ALGOS, default_hyperparams, split_hyperparams
 from agents.features import feature_space
 from agents.vec_env import FeatureVecEnv
+from susp_gym.params import PAPER_PARAMS
 
 SHIPPED_RECORD_KEYS = ("algo", "command", "seed", "total_timesteps", "timesteps_done", "wall_time_s", "steps_per_s")
 
@@ -22,7 +23,7 @@ def test_features_are_body_motion_rsd_and_relative_velocity() -> None:
     f = features(obs)
     assert f.dtype == np.float32 and f.shape == (4,)
     np.testing.assert_allclose(f, [0.05 / 0.1, -0.1 / 0.2, 0.03 / 0.15, -0.5 / 0.5], rtol=1e-6)
-    assert FEATURE_SCALE[2] == 0.15  # x_r of Table 1: f[2] is the RSD of eq. 23
+    assert FEATURE_SCALE[2] == PAPER_PARAMS.x_r  # f[2] is the RSD of eq. 23 on the paper's car
     batch = np.stack([obs, 2 * obs])
     np.testing.assert_allclose(features(batch)[1], 2 * f, rtol=1e-6)
     with pytest.raises(ValueError, match=r"shape \(4,\)"):

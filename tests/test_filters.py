@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -167,9 +169,16 @@ def test_controllers_read_the_filter_mode_and_say_what_they_need() -> None:
     from baselines.skyhook import Skyhook
 
     env = gym.make("QuarterCarActive-v0", filter="road_free")
-    assert all(CONTROLLERS[n].from_env(env).filter_mode == "road_free" for n in CONTROLLERS)
-    assert PISMC.filter_modes == ("known_road",)
-    assert "road_free" in LQR.filter_modes and "road_free" in Skyhook.filter_modes
+    # The PI-SMC laws are designed on the absolute state: built on road-free observations, they say so.
+    with pytest.warns(UserWarning, match="is designed for filter modes"):
+        built = {n: CONTROLLERS[n].from_env(env) for n in CONTROLLERS}
+    assert all(c.filter_mode == "road_free" for c in built.values())
+    with pytest.warns(UserWarning, match="designed for filter modes"):
+        PISMC.from_env(env)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        LQR.from_env(env)
+        Skyhook.from_env(env)
     x_rel = np.array([[0.01, 0.2, -0.002, -0.3], [-0.03, -0.1, 0.004, 0.5]])
     # The ride LQR weighs relative positions only: from road-free observations it is exactly u = -K_rel x_rel.
     lqr = LQR.from_env(env)
@@ -184,6 +193,7 @@ def test_controllers_read_the_filter_mode_and_say_what_they_need() -> None:
         lqr.set_filter_mode("absolute")
 
 
+@pytest.mark.filterwarnings("ignore:pismc is designed for filter modes")
 def test_classical_controllers_work_from_the_road_free_filter() -> None:
     import gymnasium as gym
 
