@@ -370,13 +370,12 @@ def test_evaluate_cli_scores_on_a_named_road(tmp_path, capsys) -> None:
 
 
 def test_a_seeded_iso_road_is_sampled_once_and_shared_by_a_batch() -> None:
-    from susp_gym.envs.quarter_car import road_is_fixed
     from susp_gym.envs.quarter_car_vector import QuarterCarVectorEnv
     from susp_gym.road import ISO8608Road
 
-    assert not road_is_fixed(ISO8608Road("C", speed=20.0))
+    assert ISO8608Road("C", speed=20.0).is_random
     seeded = ISO8608Road("C", speed=20.0, seed=4)
-    assert road_is_fixed(seeded)
+    assert not seeded.is_random
     envs = QuarterCarVectorEnv(num_envs=3, road=seeded)
     envs.reset(seed=0)
     assert envs._roads.shape[0] == 1  # one shared row, not one per car

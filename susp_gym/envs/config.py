@@ -192,6 +192,14 @@ class EnvConfig:
             raise ValueError(f"road {self.road!r} returned non-finite heights")
         return z
 
+    def fixed_road(self) -> np.ndarray | None:
+        """The samples of a road that is the same every episode (:attr:`Road.is_random` false), else ``None``.
+
+        The envs sample such a road once instead of at every reset, and a batch
+        shares it (sampling on the physics grid takes milliseconds).
+        """
+        return None if self.road.is_random else self.sample_road(np.random.default_rng(0))
+
     def draw_params(self, rng: np.random.Generator) -> QuarterCarParams:
         """The plant's parameters for an episode: ``params``, or a draw from the ranges when randomising."""
         return sample_params(self.params, self.param_ranges, rng)
@@ -247,10 +255,20 @@ class EnvConfig:
 class ControllerInterface:
     """What an env tells a controller about itself, shared by the single and the batched env.
 
-    A controller may read these (and ``dt``, ``max_force``), never the plant's state or true parameters.
+    A controller may read these, never the plant's state or true parameters.
     """
 
     config: EnvConfig
+
+    @property
+    def dt(self) -> float:
+        """Control period, s."""
+        return self.config.dt
+
+    @property
+    def max_force(self) -> float:
+        """Actuator force at action 1, N."""
+        return self.config.max_force
 
     @property
     def filter_mode(self) -> str:

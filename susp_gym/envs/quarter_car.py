@@ -11,7 +11,6 @@ from gymnasium import spaces
 from susp_gym import core
 from susp_gym.envs.config import DEFAULT_KF_P0, OBS_BOUND_POS, OBS_BOUND_VEL, ControllerInterface, EnvConfig
 from susp_gym.params import QuarterCarParams
-from susp_gym.road import Road
 
 NOISE_BLOCK = 256  # steps of noise drawn from np_random at once: one draw call instead of 256
 
@@ -20,11 +19,6 @@ OBS_HIGH = np.array([OBS_BOUND_POS, OBS_BOUND_VEL, OBS_BOUND_POS, OBS_BOUND_VEL]
 _BIG = 1e300  # diverged scalars are clipped here: finite, and still obviously absurd
 _FLOAT_MAX = np.finfo(np.float64).max
 _SANITIZED_OUTPUTS = [core.O_ACC, core.O_RSD, core.O_RTF, core.O_REWARD]
-
-
-def road_is_fixed(road: Road) -> bool:
-    """Whether ``road`` is the same every episode (:attr:`Road.is_random` false): the envs sample it once."""
-    return not road.is_random
 
 
 def draw_episode(
@@ -38,7 +32,7 @@ def draw_episode(
     Args:
         config: The env's options.
         rng: The episode's generator (the env's ``np_random``, or the car's).
-        fixed_road: The samples of a road that draws nothing (:func:`road_is_fixed`), reused.
+        fixed_road: The samples of a road that draws nothing (:meth:`EnvConfig.fixed_road`), reused.
 
     Returns:
         ``(road, params)``: road heights on the physics grid, and the plant's parameters.
@@ -254,8 +248,6 @@ class QuarterCarActiveEnv(ControllerInterface, gym.Env):
         self.render_mode = render_mode
         self.config = EnvConfig.from_kwargs(kwargs)
         cfg = self.config
-        self.dt = cfg.dt
-        self.max_force = cfg.max_force
         self.metadata = {**self.metadata, "render_fps": round(1.0 / cfg.dt)}
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         self.observation_space = spaces.Box(-OBS_HIGH, OBS_HIGH, dtype=np.float32)
@@ -271,7 +263,7 @@ class QuarterCarActiveEnv(ControllerInterface, gym.Env):
         self._road_index = np.zeros(1, dtype=np.int64)
         self._cfg2 = self._cfg.reshape(1, -1)
         self._st, self._out = self._st2[0], self._out2[0]
-        self._fixed_road = cfg.sample_road(np.random.default_rng(0)) if road_is_fixed(cfg.road) else None
+        self._fixed_road = cfg.fixed_road()
         self._road = self._fixed_road
         self._roads = None if self._road is None else self._road.reshape(1, -1)
         self._p0 = np.array(DEFAULT_KF_P0)

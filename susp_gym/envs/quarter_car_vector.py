@@ -13,7 +13,7 @@ from gymnasium.vector.utils import batch_space
 
 from susp_gym import core
 from susp_gym.envs.config import DEFAULT_KF_P0, ControllerInterface, EnvConfig
-from susp_gym.envs.quarter_car import NOISE_BLOCK, OBS_HIGH, draw_episode, road_is_fixed, sanitize_diverged
+from susp_gym.envs.quarter_car import NOISE_BLOCK, OBS_HIGH, draw_episode, sanitize_diverged
 from susp_gym.params import QuarterCarParams
 
 # Below this many cars one thread is faster: a parallel step costs about 10 us more
@@ -133,8 +133,6 @@ class QuarterCarVectorEnv(ControllerInterface, VectorEnv):
         self.render_mode = render_mode
         self.num_envs = n = int(num_envs)
         self.config = cfg = EnvConfig.from_kwargs(kwargs)
-        self.dt = cfg.dt
-        self.max_force = cfg.max_force
         self.metadata = {**self.metadata, "render_fps": round(1.0 / cfg.dt)}
         self.max_episode_steps = cfg.n_steps if max_episode_steps is None else min(cfg.n_steps, int(max_episode_steps))
         self.single_action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
@@ -147,12 +145,11 @@ class QuarterCarVectorEnv(ControllerInterface, VectorEnv):
         self._out = np.zeros((n, core.O_SIZE))
         self._noise = np.zeros((n, NOISE_BLOCK, cfg.n_noise))
         self._noise_j = np.full(n, NOISE_BLOCK, dtype=np.int64)
-        if road_is_fixed(cfg.road):
-            self._fixed_road = cfg.sample_road(np.random.default_rng(0))
+        self._fixed_road = cfg.fixed_road()
+        if self._fixed_road is not None:
             self._roads = self._fixed_road.reshape(1, -1)
             self._road_index = np.zeros(n, dtype=np.int64)
         else:
-            self._fixed_road = None
             self._roads = np.zeros((n, cfg.road_samples))
             self._road_index = np.arange(n, dtype=np.int64)
         self._p0 = np.array(DEFAULT_KF_P0)
