@@ -23,8 +23,10 @@ import gymnasium as gym
 import numpy as np
 
 import susp_gym  # noqa: F401  (registers the env)
+from baselines.passive import Passive
 from susp_gym import comfort
 from susp_gym.envs.config import EnvConfig
+from susp_gym.evaluation import rollout
 from susp_gym.params import QuarterCarParams
 from susp_gym.plant import linear_matrices
 from susp_gym.road import ISO8608_CLASSES, ISO8608_METHODS, OCTAVE_CENTRES, ISO8608Road, iso8608_psd, octave_psd_ratios
@@ -84,14 +86,7 @@ def main() -> None:
             rms, wk = [], []
             for seed in range(5):
                 env = gym.make("QuarterCarActive-v0", road=f"iso8608-{c}", speed=v, noise=False, damper=damper)
-                env.reset(seed=seed)
-                acc = []
-                for _ in range(1500):
-                    _, _, term, trunc, info = env.step(np.zeros(1, dtype=np.float32))
-                    acc.append(info["body_acc"])
-                    if term or trunc:
-                        break
-                a = np.array(acc)
+                a = rollout(env, Passive.from_env(env), seed=seed).body_acc
                 a_w, _ = comfort.wk_weight(a, 100.0)
                 rms.append(comfort.rms(a[200:]))
                 wk.append(comfort.rms(a_w[2000:]))  # weighted at 1 kHz: 2 s is 2000 samples

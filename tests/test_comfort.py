@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 
 import susp_gym  # noqa: F401  (registers the env)
+from baselines.passive import Passive
 from susp_gym import comfort
+from susp_gym.evaluation import rollout
 from susp_gym.metrics import Trajectory, aggregate, episode_metrics
 
 # DOMAIN.md section 3: |Wk| from the ISO 2631-1 transfer function (ISO 8041 tabulates 1.054 at 6.3 Hz).
@@ -151,14 +153,7 @@ def test_aggregate_band_is_the_band_of_the_mean() -> None:
 def test_wk_from_the_100_hz_record_matches_the_1_khz_record() -> None:
     """Passive car on class C at 20 m/s, control at 1 kHz: a_w and VDV from every 10th sample agree to 1 %."""
     env = gym.make("QuarterCarActive-v0", road="iso8608-C", speed=20.0, noise=False, dt=0.001, max_episode_steps=15000)
-    env.reset(seed=0)
-    acc = []
-    for _ in range(15000):
-        _, _, terminated, truncated, info = env.step(np.zeros(1, dtype=np.float32))
-        acc.append(info["body_acc"])
-        if terminated or truncated:
-            break
-    a = np.array(acc)
+    a = rollout(env, Passive.from_env(env), seed=0).body_acc
     assert a.size == 15000
     every_10th = a[9::10]  # what the default 10 ms control step records
     assert comfort.wk_rms(every_10th, 100.0) == pytest.approx(comfort.wk_rms(a, 1000.0), rel=0.01)
