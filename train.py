@@ -170,7 +170,7 @@ def make_callbacks(cfg: TrainConfig, run_dir: Path, progress: bool) -> list[Any]
 
     from agents.agent import Agent
     from susp_gym.evaluation import rollout
-    from susp_gym.metrics import aggregate, episode_metrics
+    from susp_gym.metrics import aggregate, episode_metrics, within_limits
 
     class EvalMetricsCallback(BaseCallback):
         """Every ``eval_freq`` env steps: score the deterministic policy on held-out noise seeds.
@@ -216,7 +216,7 @@ def make_callbacks(cfg: TrainConfig, run_dir: Path, progress: bool) -> list[Any]
             s = aggregate(rows)
             s["max_peak_rsd"] = max(r["peak_rsd"] for r in rows)
             s["max_peak_rtf"] = max(r["peak_rtf"] for r in rows)
-            within = bool(s["failure_rate"] == 0 and s["max_peak_rsd"] < 1 and s["max_peak_rtf"] < 1)
+            within = within_limits(rows)
             keys = (*EVAL_KEYS, "max_peak_rsd", "max_peak_rtf")
             for k in keys:
                 self.logger.record(f"eval/{k}", s[k])

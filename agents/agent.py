@@ -83,7 +83,7 @@ def shipped_agents() -> list[str]:
     return sorted(p.stem for p in TRAINED_DIR.glob("*.zip"))
 
 
-def _read_meta(model_path: Path) -> dict[str, Any]:
+def read_training_record(model_path: Path) -> dict[str, Any]:
     """The run configuration next to a model: ``<model>.json`` (shipped) or the run's ``config.json``."""
     for cand in (model_path.with_suffix(".json"), model_path.parent / CONFIG_NAME):
         if cand.is_file():
@@ -112,7 +112,7 @@ def load_agent(name_or_path: str | Path, env: Any = None, device: str = "cpu") -
         path = TRAINED_DIR / f"{name_or_path}.zip"
     if not path.is_file():
         raise FileNotFoundError(f"no saved model at {path}")
-    meta = _read_meta(path)
+    meta = read_training_record(path)
     algo = meta.get("algo")
     candidates = [algo] if algo in ALGOS else [a for a in ALGOS if a in path.stem.lower()] or list(ALGOS)
 

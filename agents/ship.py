@@ -39,7 +39,9 @@ def strip_optimizer_state(model: Any) -> None:
             obj.state = defaultdict(dict)
 
 
-def ship(run_dir: Path, name: str, model_file: str = "best_model.zip", episodes: int = 5) -> dict[str, Any]:
+def ship(
+    run_dir: Path, name: str, model_file: str = "best_model.zip", episodes: int = 5, machine: str | None = None
+) -> dict[str, Any]:
     """Ship ``run_dir/model_file`` as agent ``name``; returns the record written to ``<name>.json``."""
     from susp_gym.evaluation import evaluate
 
@@ -82,7 +84,7 @@ def ship(run_dir: Path, name: str, model_file: str = "best_model.zip", episodes:
         "wall_time_s": record["wall_time_s"],
         "steps_per_s": record["steps_per_s"],
         "cpu": record.get("cpu"),
-        "machine": "2 cores shared with 4 other training/test jobs",
+        "machine": machine,
         "torch_threads": record.get("torch_threads"),
         "env_kwargs": record["env_kwargs"],
         "hyperparams": record["hyperparams"],
@@ -101,10 +103,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--name", required=True, help="shipped name, e.g. sac")
     parser.add_argument("--model", default="best_model.zip", help="model file in the run (best_model.zip)")
     parser.add_argument("--episodes", type=int, default=5, help="evaluation noise seeds (0, 1, ...)")
+    parser.add_argument("--machine", default=None, help="what the run shared its machine with, for the record")
     args = parser.parse_args(argv)
     if not (args.run_dir / CONFIG_NAME).is_file():
         parser.error(f"{args.run_dir} is not a run directory (no {CONFIG_NAME})")
-    out = ship(args.run_dir, args.name, args.model, args.episodes)
+    out = ship(args.run_dir, args.name, args.model, args.episodes, args.machine)
     ev = out["evaluation"]
     print(
         f"shipped {TRAINED_DIR / (args.name + '.zip')}: rms_acc {ev['rms_acc']:.4f}, peak_acc {ev['peak_acc']:.4f}, "

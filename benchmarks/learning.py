@@ -20,7 +20,6 @@ beside the model; it exits with 1 if a criterion is missed.
 from __future__ import annotations
 
 import argparse
-import json
 import subprocess
 import sys
 import time
@@ -31,14 +30,6 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 REDUCTION_TARGET = 0.40  # issue 4: RMS body acceleration at least 40 % below passive
-
-
-def training_record(model: Path) -> dict[str, Any]:
-    """The JSON written beside a model: ``<model>.json`` (shipped) or the run's ``config.json``."""
-    for cand in (model.with_suffix(".json"), model.parent / "config.json"):
-        if cand.is_file():
-            return json.loads(cand.read_text())
-    return {}
 
 
 def worst(result: Any, key: str) -> float:
@@ -57,9 +48,10 @@ def main(argv: list[str] | None = None) -> int:
 
     import susp_gym  # noqa: F401  (registers the env)
     from agents import load_agent
-    from agents.agent import TRAINED_DIR
+    from agents.agent import TRAINED_DIR, read_training_record
     from baselines import CONTROLLERS
     from susp_gym.evaluation import evaluate
+    from susp_gym.metrics import within_limits
 
     model = args.model if args.model is not None else TRAINED_DIR / "sac.zip"
     if args.train:
@@ -80,11 +72,7 @@ def main(argv: list[str] | None = None) -> int:
         )
 
     passive = results["passive"].summary["rms_acc"]
-    admissible = {
-        n: r
-        for n, r in results.items()
-        if n != "passive" and r.summary["failure_rate"] == 0 and worst(r, "peak_rsd") < 1 and worst(r, "peak_rtf") < 1
-    }
+    admissible = {n: r for n, r in results.items() if n != "passive" and within_limits(r.episodes)}
     best_name = min(admissible, key=lambda n: admissible[n].summary["rms_acc"]) if admissible else None
     rms = agent.summary["rms_acc"]
     reduction = 1 - rms / passive
@@ -104,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\nagent {model} over {args.episodes} noise seeds from {args.seed}:")
     for text, ok in checks:
         print(f"  [{'PASS' if ok else 'FAIL'}] {text}")
-    rec = training_record(model)
+    rec = read_training_record(model)
     if rec:
         saved = rec.get("model_saved_at_timesteps")
         print(

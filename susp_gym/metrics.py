@@ -35,6 +35,7 @@ uncomfortable"); :func:`aggregate` gives the band of the mean ``wk_rms_acc``.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -121,6 +122,11 @@ def episode_metrics(traj: Trajectory) -> dict[str, float]:
     out["duration"] = float(len(traj.body_acc) * traj.dt)
     out["failed"] = bool(traj.failed)
     return out
+
+
+def within_limits(rows: Sequence[dict[str, float]]) -> bool:
+    """No episode failed and every one kept ``|RSD| < 1`` and ``|RTF| < 1``: the admissibility rule of docs/RL.md."""
+    return all(not r["failed"] and r["peak_rsd"] < 1 and r["peak_rtf"] < 1 for r in rows)
 
 
 def aggregate(rows: list[dict[str, float]]) -> dict[str, float]:
