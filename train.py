@@ -268,7 +268,7 @@ def save_last(model: Any, run_dir: Path) -> None:
 
 
 def git_commit() -> str | None:
-    """The repository's HEAD commit (with ``+dirty`` if train.py or agents/ differ from it), or None."""
+    """The repository's HEAD commit (with ``+dirty`` if train.py, agents/ or susp_gym/ differ from it), or None."""
     root = Path(__file__).resolve().parent
     try:
         head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10)

@@ -65,8 +65,7 @@ class QuarterCarSB3VecEnv(VecEnv):
         self._all = np.ones(num_envs, dtype=bool)
 
     def reset(self) -> VecEnvObs:
-        seeds = None if all(s is None for s in self._seeds) else list(self._seeds)
-        obs, _ = self.venv.reset(seed=seeds)
+        obs, _ = self.venv.reset(seed=list(self._seeds))  # None: each car continues (or starts) its generator
         self._reset_seeds()
         self._reset_options()
         self.reset_infos = [{} for _ in range(self.num_envs)]
