@@ -32,7 +32,9 @@ Differencing amplifies the scanner's noise (a per-sample std ``sigma`` becomes
 smoothed, zero-phase over the preview window (:meth:`MPC.preview_smoother`).
 
 **Filter modes.** As :class:`baselines.dlqr.DLQR`: with the known-road filter
-the tire deflection is unknown and the prediction starts from 0 there.
+the tire deflection is unknown and the prediction starts from 0 there. The
+body-height term of dlqr's known-road design (``SampledRideWeights.body``) is
+not used: the prediction is the 4-state model, in both modes.
 """
 
 from __future__ import annotations
@@ -84,6 +86,9 @@ class MPC(DLQR):
     requires_modules = ("osqp",)  # the optional extra .[mpc]
     # Soft to stiff on the paper road (docs/CONTROL.md).
     front_values = (3.0, 10.0, 30.0, 100.0, 300.0, 1000.0, 3000.0, 10000.0)
+    # The prediction is the 4-state model: the body-height term of the weights (dlqr's known-road
+    # design) is not used here, so the first move is the 4-state dlqr law's where no limit binds.
+    body_height_feedback = False
 
     def __init__(
         self,

@@ -230,7 +230,9 @@ def test_actions_stay_in_bounds_batched_and_unbatched(name):
     assert np.all(np.abs(actions) <= 1.0)
     single, state1 = ctrl.predict(batch[2])
     assert single.shape == (1,) and env.action_space.contains(single)
-    assert single[0] == pytest.approx(actions[2, 0], rel=1e-6, abs=1e-7)
+    # mpc: each OSQP solve stops at its tolerance (1e-5, ~0.1 % of the first move), from its own iterate history.
+    tol = 1e-4 if name.startswith("mpc") else 1e-7
+    assert single[0] == pytest.approx(actions[2, 0], rel=1e-6, abs=tol)
     if ctrl.state_size:
         assert state.shape == (7, ctrl.state_size) and state1.shape == (1, ctrl.state_size)
     else:

@@ -117,7 +117,7 @@ def test_dlqr_uses_the_road_free_estimate_and_drops_the_unknown_tire_deflection_
     x_rel = np.array([0.01, 0.2, 0.002, -0.3], dtype=np.float32)
     action, _ = c.predict(x_rel)
     assert action[0] == pytest.approx(-(x_rel @ c.gain_relative) / MAX_FORCE, rel=1e-5)
-    known = DLQR.from_env(gym.make("QuarterCarActive-v0"))
+    known = DLQR.from_env(gym.make("QuarterCarActive-v0"), weights=SampledRideWeights(body=0.0))  # 4-state law
     x_abs = np.array([0.05, 0.2, 0.04, -0.3])
     expected = -(np.array([0.01, 0.2, 0.0, -0.3]) @ known.gain_relative) / MAX_FORCE
     assert known.predict(x_abs)[0][0] == pytest.approx(expected, rel=1e-5)
