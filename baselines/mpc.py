@@ -16,11 +16,14 @@ term (Kerrigan and Maciejowski, "Soft constraints and exact penalty functions in
 model predictive control", 2000), so every step has a solution; the force limit is hard. Only the first move is applied.
 
 The QP is condensed (the states eliminated; ``N`` forces and one slack per
-limit) and set up once; each step updates its linear term and bounds and is
-warm-started from the previous solution shifted by one period (per
-environment, in the ``state`` of :meth:`~baselines.base.Controller.predict`).
-If OSQP does not return a solution the saturated dlqr law is applied and
-``fallbacks`` counts it.
+limit) and set up once. Each step first takes the unconstrained minimiser of
+the forces, a precomputed linear map of the state and the forecast: if it keeps
+every limit (forces, travel, tire) it is the QP's exact solution (the KKT
+conditions hold with only ``e >= 0`` active), and OSQP is not called. Otherwise
+OSQP solves the QP, its linear term and bounds updated, warm-started from the
+previous solution shifted by one period (per environment, in the ``state`` of
+:meth:`~baselines.base.Controller.predict`). If OSQP does not return a solution
+the saturated dlqr law is applied and ``fallbacks`` counts it.
 
 **Road forecast.** Without preview the road velocity is forecast as zero.
 With preview (:class:`MPCPreview`) the observation carries ``p_j = z_r(t + j
@@ -74,9 +77,13 @@ class MPC(DLQR):
         osqp_settings: Further OSQP settings, over the defaults.
         preview_cutoff: Half-power frequency (Hz) of the smoother applied to the previewed
             heights before they are differenced (module docstring); None: no smoothing.
+        unconstrained_first: Take the unconstrained minimiser where it keeps every limit (the
+            exact solution there); False: OSQP solves every step (for comparisons).
 
     Attributes:
         fallbacks: Steps on which OSQP returned no solution and the dlqr law was applied.
+        qp_solves: Steps on which a limit would bind and OSQP solved the QP (the others took
+            the unconstrained minimiser, the exact solution there).
         horizon_steps: ``N``.
     """
 
@@ -100,6 +107,7 @@ class MPC(DLQR):
         max_iter: int = 4000,
         osqp_settings: dict[str, Any] | None = None,
         preview_cutoff: float | None = DEFAULT_PREVIEW_CUTOFF,
+        unconstrained_first: bool = True,
     ) -> None:
         import osqp  # the optional extra .[mpc]
 
@@ -123,6 +131,8 @@ class MPC(DLQR):
         self.preview = bool(preview)
         self.uses_preview = self.preview
         self.fallbacks = 0
+        self.qp_solves = 0
+        self.unconstrained_first = bool(unconstrained_first)
         self._build(slack_weights)
         self._osqp_status = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
         self._solver = osqp.OSQP()
@@ -179,11 +189,14 @@ class MPC(DLQR):
         # OSQP minimises 1/2 z^T P z + q^T z: P = 2 h, q = 2 (fx x0 + fw w); scaled to a unit mean diagonal.
         c = 1.0 / np.mean(np.diag(h))
         self._fx, self._fw = 2.0 * c * fx, 2.0 * c * fw
+        # The unconstrained minimiser v* = -h^-1 (fx x0 + fw w) and, for the limit check, the soft rows at v*.
+        self._vx, self._vw = -np.linalg.solve(h, fx), -np.linalg.solve(h, fw)
         # Soft rows, the limits over their bounds at k = 1..N: y = G v + Gx x0 + Gw w, |y_j| <= 1 + e_j.
         lim = m.limits / np.array([[self.rsd_limit], [self.rtf_limit]])
         g = np.einsum("ij,kjl->kil", lim, su[1:]).reshape(2 * n, n)
         self._gx = np.einsum("ij,kjl->kil", lim, sx[1:]).reshape(2 * n, nx)
         self._gw = np.einsum("ij,kjl->kil", lim, sw[1:]).reshape(2 * n, n)
+        self._yx, self._yw = g @ self._vx + self._gx, g @ self._vw + self._gw
         rho1, rho2 = slack_weights
         self._p = sp.triu(sp.block_diag([2.0 * c * h, 2.0 * rho2 * np.eye(2)]), format="csc")
         which = np.tile(np.eye(2), (n, 1))  # soft row (k, j) belongs to slack j
@@ -251,14 +264,33 @@ class MPC(DLQR):
             warm: A previous ``(primal, dual)`` solution, concatenated, already shifted; None: cold start.
 
         Returns:
-            ``(solution, ok)``: the primal and dual solution concatenated and whether OSQP
-            solved it; :meth:`first_move` reads the force from it.
+            ``(solution, ok)``: the primal and dual solution concatenated and whether it was
+            solved (by the unconstrained minimiser or by OSQP); :meth:`first_move` reads the
+            force from it.
         """
+        forecast = bool(w.any())  # a road forecast (preview)
+        if not self.unconstrained_first:
+            self.qp_solves += 1
+            return self._solve_qp(x_rel, w, forecast, warm)
+        v = self._vx @ x_rel
+        y = self._yx @ x_rel
+        if forecast:
+            v += self._vw @ w
+            y += self._yw @ w
+        if np.max(np.abs(v)) <= 1.0 and np.max(np.abs(y)) <= 1.0:
+            # No limit binds at the unconstrained minimiser: it is the QP's solution, with no slack.
+            return np.concatenate([v, [0.0, 0.0], self._cold_dual]), True
+        self.qp_solves += 1
+        return self._solve_qp(x_rel, w, forecast, warm)
+
+    def _solve_qp(
+        self, x_rel: np.ndarray, w: np.ndarray, forecast: bool, warm: np.ndarray | None
+    ) -> tuple[np.ndarray, bool]:
         n, ns = self.horizon_steps, self._n_soft
         q = self._q0.copy()
         q[:n] = self._fx @ x_rel
         offset = self._gx @ x_rel
-        if w.any():  # a road forecast (preview)
+        if forecast:
             q[:n] += self._fw @ w
             offset += self._gw @ w
         lo, hi = self._l0.copy(), self._u0.copy()

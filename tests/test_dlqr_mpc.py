@@ -139,6 +139,36 @@ def test_unconstrained_mpc_with_the_dlqr_terminal_cost_gives_the_dlqr_action():
         assert mpc.first_move(sol) * MAX_FORCE == pytest.approx(-(x @ dl.gain_relative), rel=1e-5, abs=1e-3)
 
 
+def test_the_unconstrained_shortcut_is_the_qp_solution_where_no_limit_binds():
+    # Where the unconstrained minimiser keeps every limit it is the QP's optimum: OSQP, asked the same QP
+    # at a tight tolerance, finds the same forces; where a limit binds, the shortcut is not taken.
+    rng = np.random.default_rng(0)
+    for preview in (False, True):
+        mpc = MPC(P, DT, MAX_FORCE, SampledRideWeights(acc=300.0), tolerance=1e-9, max_iter=200000, preview=preview)
+        n = mpc.horizon_steps
+        taken = 0
+        for _ in range(20):
+            x = rng.normal(0.0, [0.01, 0.1, 0.001, 0.1])
+            w = rng.normal(0.0, 0.05, n) if preview else np.zeros(n)
+            before = mpc.qp_solves
+            sol, ok = mpc.solve(x, w)
+            assert ok
+            if mpc.qp_solves == before:
+                taken += 1
+                ref, ok_ref = mpc._solve_qp(x, w, bool(w.any()), None)
+                assert ok_ref
+                np.testing.assert_allclose(mpc.planned_forces(sol), mpc.planned_forces(ref), atol=1e-5)
+        assert taken >= 10
+    x = np.array([0.12, 1.0, 0.001, -0.5])  # RSD 0.8 and opening: the travel bound binds
+    before = mpc.qp_solves
+    sol, ok = mpc.solve(x, np.zeros(mpc.horizon_steps))
+    assert ok and mpc.qp_solves == before + 1
+    unconstrained = mpc._vx @ x
+    peak = np.max(np.abs(mpc.predicted_limits(x, np.clip(unconstrained, -1, 1))[:, 0]))
+    assert peak > 0.9
+    assert np.max(np.abs(mpc.predicted_limits(x, mpc.planned_forces(sol))[:, 0])) < peak - 0.05
+
+
 def test_mpc_respects_the_force_limit_and_its_soft_travel_bound_when_feasible():
     mpc = MPC(P, DT, MAX_FORCE, SampledRideWeights(acc=3000.0), rsd_limit=0.3, tolerance=1e-6, max_iter=100000)
     dl = DLQR(P, DT, MAX_FORCE, SampledRideWeights(acc=3000.0))
