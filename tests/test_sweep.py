@@ -237,14 +237,15 @@ def descendants(pid: int) -> list[int]:
 
 
 @pytest.fixture
-def ray_head() -> Iterator[str]:
+def ray_head() -> Iterator[dict[str, str]]:
     """A Ray head on 127.0.0.1 only (dashboard off), stopped by its own process id, also when the test fails."""
     ray_exe = shutil.which("ray") or str(Path(sys.executable).parent / "ray")
     port = free_port()
     temp = tempfile.mkdtemp(prefix="rayt", dir="/tmp")  # short: Ray's socket paths have a length limit
     cmd = [ray_exe, "start", "--head", "--block", "--port", str(port), "--node-ip-address", "127.0.0.1"]
     cmd += ["--include-dashboard=false", "--disable-usage-stats", "--num-cpus", "2", "--temp-dir", temp]
-    cmd += ["--object-store-memory", str(100 * 1024**2), "--ray-client-server-port", str(free_port())]
+    client_port = free_port()
+    cmd += ["--object-store-memory", str(100 * 1024**2), "--ray-client-server-port", str(client_port)]
     cmd += ["--dashboard-agent-listen-port", str(free_port())]
     log = open(Path(temp) / "head.log", "w")  # noqa: SIM115 (closed in finally)
     head = subprocess.Popen(cmd, env={**os.environ, **RAY_ENV}, stdout=log, stderr=subprocess.STDOUT)
@@ -259,7 +260,7 @@ def ray_head() -> Iterator[str]:
             except OSError:
                 time.sleep(1)
         time.sleep(3)  # the raylet registers after the GCS listens
-        yield f"127.0.0.1:{port}"
+        yield {"host_port": f"127.0.0.1:{port}", "client": f"ray://127.0.0.1:{client_port}"}
     finally:
         below = descendants(head.pid)
         head.send_signal(signal.SIGTERM)  # ray start --block stops its processes on SIGTERM
@@ -276,8 +277,10 @@ def ray_head() -> Iterator[str]:
 
 
 @pytest.mark.slow
-def test_small_sweep_on_a_ray_head_with_address(ray_head: str, tmp_path: Path) -> None:
-    proc = run_sweep([*SMALL, "--out", str(tmp_path), "--address", ray_head])
+@pytest.mark.parametrize("kind", ["host_port", "client"])
+def test_small_sweep_on_a_ray_head_with_address(ray_head: dict[str, str], kind: str, tmp_path: Path) -> None:
+    # HOST:PORT joins the cluster as a driver; ray://HOST:PORT goes through the head's Ray Client server.
+    proc = run_sweep([*SMALL, "--out", str(tmp_path), "--address", ray_head[kind]])
     assert proc.returncode == 0, proc.stderr[-3000:]
     check_small_sweep(tmp_path)
 
