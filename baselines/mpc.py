@@ -59,6 +59,9 @@ DEFAULT_PREVIEW_HORIZON = 0.5  # s: MPCPreview looks as far ahead as a 0.5 s pre
 DEFAULT_RSD_LIMIT = 0.9  # a margin below the travel limit (|RSD| = 1 ends the episode)
 DEFAULT_RTF_LIMIT = 0.95  # below lift-off (|RTF| = 1: the tire unloads fully)
 DEFAULT_SLACK_WEIGHTS = (1e3, 1e4)  # (rho_1, rho_2) per unit of normalised violation, in the scaled QP cost
+# With the road ahead the same comfort weight spends a fraction of the travel (q1 = 300: peak RSD 0.10 against
+# dlqr's 0.24 on the paper road, docs/CONTROL.md), so mpc-preview keeps the stiffer comfort weight.
+DEFAULT_PREVIEW_WEIGHTS = SampledRideWeights(acc=300.0)
 DEFAULT_PREVIEW_CUTOFF = 5.0  # Hz: the preview smoother's half-power point (docs/CONTROL.md: best at 2 mm noise)
 
 
@@ -375,7 +378,8 @@ class MPCPreview(MPC):
 
     Args:
         params, dt, max_force, **kwargs: See :class:`MPC` (``preview`` is always on; the horizon
-            is 0.5 s by default). Beyond the preview the road velocity is forecast as zero.
+            is 0.5 s and the acceleration weight 300 by default). Beyond the preview the road
+            velocity is forecast as zero.
     """
 
     name = "mpc-preview"
@@ -385,4 +389,5 @@ class MPCPreview(MPC):
         if not kwargs.pop("preview", True):
             raise ValueError("mpc-preview always uses the preview; use mpc without it")
         kwargs.setdefault("horizon", DEFAULT_PREVIEW_HORIZON)
+        kwargs.setdefault("weights", DEFAULT_PREVIEW_WEIGHTS)
         super().__init__(params, dt, max_force, preview=True, **kwargs)
