@@ -28,8 +28,8 @@ import numpy as np
 
 import susp_gym  # noqa: F401  (registers the env)
 from baselines import DLQR, MPC, MPCPreview
-from baselines.dlqr import SampledRideWeights
-from baselines.mpc import DEFAULT_HORIZON
+from baselines.dlqr import DEFAULT_WEIGHTS, SampledRideWeights
+from baselines.mpc import DEFAULT_HORIZON, DEFAULT_PREVIEW_WEIGHTS
 
 
 def time_episode(controller: Any, env: gym.Env, seed: int) -> np.ndarray:
@@ -50,7 +50,7 @@ def time_episode(controller: Any, env: gym.Env, seed: int) -> np.ndarray:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--filter", default="known_road", choices=["known_road", "road_free"])
-    parser.add_argument("--acc", type=float, default=SampledRideWeights().acc, help="acceleration weight q1")
+    parser.add_argument("--acc", type=float, default=None, help="acceleration weight q1 (default: the controller's)")
     parser.add_argument("--horizon", type=float, default=DEFAULT_HORIZON, help="MPC horizon, s (default: %(default)s)")
     parser.add_argument("--episodes", type=int, default=1)
     parser.add_argument("--preview", type=float, default=0.0, help="s of the env's road preview: times mpc-preview")
@@ -62,8 +62,9 @@ def main() -> None:
     if args.speed is not None:
         road_kwargs["speed"] = args.speed
     env = gym.make("QuarterCarActive-v0", filter=args.filter, preview_seconds=args.preview, **road_kwargs)
-    weights = SampledRideWeights(acc=args.acc)
     cls = MPCPreview if args.preview > 0 else MPC
+    default = DEFAULT_PREVIEW_WEIGHTS if args.preview > 0 else DEFAULT_WEIGHTS
+    weights = default if args.acc is None else SampledRideWeights(acc=args.acc)
     mpc = cls.from_env(env, weights=weights, horizon=args.horizon, unconstrained_first=not args.always_qp)
     iterations: list[int] = []
     solve = mpc._solver.solve
@@ -81,7 +82,7 @@ def main() -> None:
     t_mpc, t_dlqr = t_mpc[:, :2] * 1e3, t_dlqr[:, :2] * 1e3
     steps = t_mpc.shape[0]
     print(
-        f"road {args.road}, {mpc.name}, filter {args.filter}, preview {args.preview:g} s, q1 = {args.acc:g}, "
+        f"road {args.road}, {mpc.name}, filter {args.filter}, preview {args.preview:g} s, q1 = {weights.acc:g}, "
         f"horizon {mpc.horizon_steps} periods, {steps} steps"
     )
     print(f"load average at the end: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
