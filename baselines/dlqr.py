@@ -342,7 +342,7 @@ class DLQR(Controller):
 
     name = "dlqr"
     front_knob = "acceleration weight q1"
-    # Soft to stiff on the paper road: peak RSD from about 0.1 to 0.8 (docs/CONTROL.md).
+    # Soft to stiff on the paper road: peak RSD from about 0.10 to 0.37 (docs/CONTROL.md).
     front_values = (3.0, 10.0, 30.0, 100.0, 300.0, 1000.0, 3000.0, 10000.0)
     body_height_feedback = True  # False: the 4-state law in both modes (MPC, whose prediction is 4-state)
 

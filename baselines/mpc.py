@@ -277,17 +277,15 @@ class MPC(DLQR):
             force from it.
         """
         forecast = bool(w.any())  # a road forecast (preview)
-        if not self.unconstrained_first:
-            self.qp_solves += 1
-            return self._solve_qp(x_rel, w, forecast, warm)
-        v = self._vx @ x_rel
-        y = self._yx @ x_rel
-        if forecast:
-            v += self._vw @ w
-            y += self._yw @ w
-        if np.max(np.abs(v)) <= 1.0 and np.max(np.abs(y)) <= 1.0:
-            # No limit binds at the unconstrained minimiser: it is the QP's solution, with no slack.
-            return np.concatenate([v, [0.0, 0.0], self._cold_dual]), True
+        if self.unconstrained_first:
+            v = self._vx @ x_rel
+            y = self._yx @ x_rel
+            if forecast:
+                v += self._vw @ w
+                y += self._yw @ w
+            if np.max(np.abs(v)) <= 1.0 and np.max(np.abs(y)) <= 1.0:
+                # No limit binds at the unconstrained minimiser: it is the QP's solution, with no slack.
+                return np.concatenate([v, [0.0, 0.0], self._cold_dual]), True
         self.qp_solves += 1
         return self._solve_qp(x_rel, w, forecast, warm)
 
