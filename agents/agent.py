@@ -12,10 +12,16 @@ per observation) that the caller passes back with the next observation, and
 ``episode_start`` clears the rows whose episodes begin, as
 :func:`susp_gym.evaluation.rollout` and ``rollout_batch`` do. ``state=None``
 starts every row afresh. The state passed in is never modified.
+
+A residual agent (``MemorySpec.residual``) adds its action to a classical law
+built from the nominal model of the env it drives: :meth:`Agent.with_env`
+binds it to an env (``load_agent(name, env)`` does), and the evaluation
+factories pass each env.
 """
 
 from __future__ import annotations
 
+import copy
 import json
 from pathlib import Path
 from typing import Any
@@ -23,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from agents.algos import ALGOS, algo_class
-from agents.features import DEFAULT_FEATURES, AgentMemory, MemorySpec, feature_matrix, features
+from agents.features import DEFAULT_FEATURES, AgentMemory, MemorySpec, base_law, feature_matrix, features
 from agents.policy_file import (
     NORMALIZE_JSON,
     TRUST_HINT,
@@ -51,6 +57,7 @@ class Agent:
         name: Label in tables.
         feature_set: The observation map the model was trained on (see :mod:`agents.features`).
         memory: What the agent remembers and how its action is filtered (None: nothing, the stateless map).
+        base: A residual agent's base law for the env it drives (:func:`agents.features.base_law`).
     """
 
     def __init__(
@@ -62,15 +69,27 @@ class Agent:
         name: str = "agent",
         feature_set: str = DEFAULT_FEATURES,
         memory: MemorySpec | None = None,
+        base: Any = None,
     ) -> None:
         feature_matrix(feature_set)  # validates the name
         self.feature_set = feature_set
         self.memory = memory or MemorySpec()
+        if base is not None and self.memory.residual is None:
+            raise ValueError("a base law was given to an agent that is not residual")
+        self.base = base
         self.model = model
         self.obs_rms = obs_rms
         self.clip_obs = float(clip_obs)
         self.epsilon = float(epsilon)
         self.name = name
+
+    def with_env(self, env: Any) -> Agent:
+        """This agent for ``env``: a residual agent's base law built from its nominal model; others: itself."""
+        if self.memory.residual is None:
+            return self
+        out = copy.copy(self)
+        out.base = base_law(self.memory, env)
+        return out
 
     def transform(self, observation: np.ndarray) -> np.ndarray:
         """Raw observation(s) to what the network sees: features, then normalisation if any (stateless agents)."""
@@ -102,26 +121,34 @@ class Agent:
                 self.transform(observation), state=state, episode_start=episode_start, deterministic=deterministic
             )
             return np.clip(action, -1.0, 1.0), state
+        if self.memory.residual is not None and self.base is None:
+            raise ValueError(
+                f"{self.name} is a residual agent on {self.memory.residual!r}: bind it to the env it drives "
+                "with agent.with_env(env) or load_agent(name, env)"
+            )
         f = features(observation, self.feature_set)
         single = f.ndim == 1
         f = f.reshape(-1, f.shape[-1])
-        memory = start_memory(self.memory, f.shape[0], f.shape[1], state, episode_start)
+        memory = start_memory(self.memory, f.shape[0], f.shape[1], state, episode_start, self.base)
         raw, _ = self.model.predict(self.normalize(memory.observe(f)), deterministic=deterministic)
-        action = memory.apply(raw)
+        action = memory.apply(raw, np.asarray(observation, dtype=np.float64).reshape(f.shape[0], -1))
         return (action[0] if single else action), memory
 
     def __repr__(self) -> str:
         return f"Agent({self.name!r}, {type(self.model).__name__}, normalized={self.obs_rms is not None})"
 
 
-def start_memory(spec: MemorySpec, n: int, n_features: int, state: Any, episode_start: Any) -> AgentMemory:
+def start_memory(
+    spec: MemorySpec, n: int, n_features: int, state: Any, episode_start: Any, base: Any = None
+) -> AgentMemory:
     """The memory a stateful ``predict`` continues from: a copy of ``state``, rows in ``episode_start`` cleared.
 
-    ``state=None`` gives a fresh memory. Anything else must be the memory of the
-    same agent for the same number of cars, else ``ValueError``.
+    ``state=None`` gives a fresh memory (with the residual agent's ``base`` law).
+    Anything else must be the memory of the same agent for the same number of
+    cars, else ``ValueError``.
     """
     if state is None:
-        return AgentMemory(spec, n, n_features)
+        return AgentMemory(spec, n, n_features, base)
     if not isinstance(state, AgentMemory) or state.spec != spec or state.history.shape[2] != n_features:
         raise ValueError("state must be None or the AgentMemory this agent's predict returned")
     if state.n != n:
@@ -206,8 +233,10 @@ def load_agent(name_or_path: str | Path, env: Any = None, device: str = "cpu", t
 
     Args:
         name_or_path: A name from :func:`shipped_agents` or a path to a ``.zip`` or ``.onnx``.
-        env: Unused (agents need no model of the car); accepted so that
-            ``lambda env: load_agent(name, env)`` is an evaluation factory.
+        env: The env the agent drives: a residual agent builds its base law from
+            its nominal model (:meth:`Agent.with_env`; without it, bind later);
+            others need none. ``lambda env: load_agent(name, env)`` is an
+            evaluation factory.
         device: Torch device.
         trust: Allow full loading, which runs code the files carry.
     """
@@ -237,9 +266,10 @@ def load_agent(name_or_path: str | Path, env: Any = None, device: str = "cpu", t
         if meta.get("normalization") is not None:
             obs_rms, clip_obs, eps = normalization_from_json(meta["normalization"], f"{path} normalization")
         name = str(meta.get("name", path.stem))
-        return Agent(
+        agent = Agent(
             policy, obs_rms=obs_rms, clip_obs=clip_obs, epsilon=eps, name=name, feature_set=feature_set, memory=memory
         )
+        return agent if env is None else agent.with_env(env)
 
     meta = read_training_record(path)
     algo = meta.get("algo")
@@ -272,9 +302,10 @@ def load_agent(name_or_path: str | Path, env: Any = None, device: str = "cpu", t
         candidates = [algo] if algo in ALGOS else [a for a in ALGOS if a in path.stem.lower()] or list(ALGOS)
         policy = _load_sb3_in_full(path, candidates, device)
     obs_rms, clip_obs, eps = _normalization_beside(path, trust)
-    return Agent(
+    agent = Agent(
         policy, obs_rms=obs_rms, clip_obs=clip_obs, epsilon=eps, name=name, feature_set=feature_set, memory=memory
     )
+    return agent if env is None else agent.with_env(env)
 
 
 def record_memory(record: dict[str, Any]) -> MemorySpec:

@@ -114,8 +114,13 @@ def export_onnx(agent: Any, out: Path) -> Path:
     """Write ``agent``'s deterministic policy as an ONNX graph (raw observations in, actions out) to ``out``."""
     import torch
 
-    module = _PolicyGraph.module(agent)
     spec = getattr(agent, "memory", None)
+    if spec is not None and spec.residual is not None:
+        raise ValueError(
+            f"{getattr(agent, 'name', 'agent')} is a residual agent on {spec.residual!r}: its base law is not "
+            "exported to ONNX (only the network would be); evaluate it from its policy file"
+        )
+    module = _PolicyGraph.module(agent)
     stateful = spec is not None and spec.stateful
     example: tuple[Any, ...] = (torch.zeros((2, 4), dtype=torch.float32),)
     inputs, outputs = [INPUT_NAME], [OUTPUT_NAME]
@@ -213,6 +218,10 @@ class OnnxAgent:
         action = self.session.run(None, {self.input_name: obs.reshape(-1, 4)})[0]
         action = np.clip(action, -1.0, 1.0)
         return (action[0] if obs.ndim == 1 else action), state
+
+    def with_env(self, env: Any) -> OnnxAgent:
+        """Itself: an ONNX policy needs nothing of the env (residual agents are not exported)."""
+        return self
 
     def _predict_with_memory(self, obs: np.ndarray, state: Any, episode_start: Any) -> tuple[np.ndarray, Any]:
         """The graph's explicit state carried in an :class:`AgentMemory`, as :meth:`Agent.predict` carries it."""

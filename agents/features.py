@@ -37,6 +37,15 @@ a step in the raw action becomes ``1 - exp(-k dt / tau)``. Without a filter
 stable-baselines3's ``VecFrameStack`` pads) and the last applied action is 0 (no
 force). The defaults (H = 1, no previous action, no filter) are the stateless
 map above, computed by the same code as before these options existed.
+
+A residual agent (``"residual": "dlqr"``, ``"residual_scale": s``) acts on top
+of a classical law built from the nominal model the env hands out
+(:meth:`baselines.base.Controller.from_env`, a name of
+``baselines.CONTROLLERS``): the command is ``clip(a_base + s raw_k, -1, 1)``,
+then the filter if any. The network's raw action spans ``+-s`` of full force
+around the base law's (residual policy learning: Silver et al. 2018,
+arXiv:1812.06298; Johannink et al. 2019, ICRA). The base law's own memory is
+kept in the same :class:`AgentMemory`, so training and acting cannot disagree.
 """
 
 from __future__ import annotations
@@ -97,12 +106,16 @@ class MemorySpec:
         previous_action: Append the last applied action (in [-1, 1]) to the observation.
         action_filter_hz: Cut-off of the first-order low-pass filter on the action, Hz; None: no filter.
         dt: Control period the filter is discretised at, s (the training env's ``dt``).
+        residual: Name of the classical law the network's action is added to (None: the network acts alone).
+        residual_scale: Fraction of full force the network's action in [-1, 1] spans around the base law's.
     """
 
     history: int = 1
     previous_action: bool = False
     action_filter_hz: float | None = None
     dt: float = DEFAULT_DT
+    residual: str | None = None
+    residual_scale: float = 0.25
 
     def __post_init__(self) -> None:
         if isinstance(self.history, bool) or not isinstance(self.history, (int, np.integer)) or self.history < 1:
@@ -120,11 +133,19 @@ class MemorySpec:
         if isinstance(dt, bool) or not isinstance(dt, (int, float, np.integer, np.floating)) or not 0 < dt < math.inf:
             raise ValueError(f"dt must be a number > 0 (s), got {dt!r}")
         object.__setattr__(self, "dt", float(dt))
+        if self.residual is not None and (not isinstance(self.residual, str) or not self.residual):
+            raise ValueError(f"residual must be null or the name of a classical controller, got {self.residual!r}")
+        scale = self.residual_scale
+        number = isinstance(scale, (int, float, np.integer, np.floating)) and not isinstance(scale, bool)
+        if not number or not 0 < scale <= 2:
+            raise ValueError(f"residual_scale must be a number in (0, 2] (a fraction of full force), got {scale!r}")
+        object.__setattr__(self, "residual_scale", float(scale))
 
     @property
     def stateful(self) -> bool:
         """Whether the agent needs a memory at all (False for the defaults: the stateless feature map)."""
-        return self.history > 1 or self.previous_action or self.action_filter_hz is not None
+        filtered = self.action_filter_hz is not None or self.residual is not None
+        return self.history > 1 or self.previous_action or filtered
 
     @property
     def filter_gain(self) -> float:
@@ -157,7 +178,22 @@ class MemorySpec:
             previous_action=data.get("previous_action", False),
             action_filter_hz=data.get("action_filter_hz"),
             dt=data.get("dt", DEFAULT_DT if dt is None else dt),
+            residual=data.get("residual"),
+            residual_scale=data.get("residual_scale", 0.25),
         )
+
+
+def base_law(spec: MemorySpec, env: Any) -> Any:
+    """The residual agent's base law built from ``env``'s nominal model (None if ``spec`` is not residual)."""
+    if spec.residual is None:
+        return None
+    from baselines import CONTROLLERS
+
+    if spec.residual not in CONTROLLERS:
+        raise ValueError(f"residual must be one of {sorted(CONTROLLERS)}, got {spec.residual!r}")
+    if env is None:
+        raise ValueError(f"a residual agent needs the env to build its base law {spec.residual!r} from")
+    return CONTROLLERS[spec.residual].from_env(env)
 
 
 def memory_space(obs_space: spaces.Box, spec: MemorySpec, kind: str = DEFAULT_FEATURES) -> spaces.Box:
@@ -180,12 +216,22 @@ class AgentMemory:
         spec: What is remembered.
         n: Number of cars (rows).
         n_features: Length of one feature vector.
+        base: The residual agent's base law (a :class:`baselines.base.Controller`);
+            required exactly when ``spec.residual`` is set.
     """
 
-    def __init__(self, spec: MemorySpec, n: int, n_features: int) -> None:
+    def __init__(self, spec: MemorySpec, n: int, n_features: int, base: Any = None) -> None:
+        if (base is None) != (spec.residual is None):
+            raise ValueError(
+                f"a residual agent needs its base law {spec.residual!r} built from the env"
+                if base is None
+                else "a base law was given to an agent that is not residual"
+            )
         self.spec = spec
+        self.base = base
         self.history = np.zeros((n, spec.history, n_features), dtype=np.float32)  # oldest first
         self.action = np.zeros((n, 1), dtype=np.float32)  # the last applied action
+        self.base_state = None if base is None or base.state_size == 0 else base.initial_state(n)
 
     @property
     def n(self) -> int:
@@ -194,15 +240,19 @@ class AgentMemory:
 
     def copy(self) -> AgentMemory:
         """An independent copy (``predict`` returns a new state and leaves the one passed in untouched)."""
-        out = AgentMemory(self.spec, 0, self.history.shape[2])
+        out = AgentMemory(self.spec, 0, self.history.shape[2], self.base)
         out.history = self.history.copy()
         out.action = self.action.copy()
+        out.base_state = None if self.base_state is None else self.base_state.copy()
         return out
 
     def reset(self, rows: Any = slice(None)) -> None:
         """Start new episodes in ``rows`` (a boolean mask, indices or a slice): zero history, no force."""
         self.history[rows] = 0.0
         self.action[rows] = 0.0
+        if self.base_state is not None:
+            fresh = self.base.initial_state(self.n)
+            self.base_state[rows] = fresh[rows]
 
     def _stack(self, history: np.ndarray, action: np.ndarray) -> np.ndarray:
         parts = [history.reshape(history.shape[0], -1)]
@@ -221,9 +271,18 @@ class AgentMemory:
         history = np.concatenate([self.history[row : row + 1, 1:], np.asarray(f, np.float32).reshape(1, 1, -1)], 1)
         return self._stack(history, self.action[row : row + 1])[0]
 
-    def apply(self, raw: np.ndarray) -> np.ndarray:
-        """The applied actions for raw network actions (n, 1): clipped to [-1, 1], then filtered; remembered."""
+    def apply(self, raw: np.ndarray, observation: np.ndarray | None = None) -> np.ndarray:
+        """The applied actions for raw network actions (n, 1): clipped to [-1, 1], then filtered; remembered.
+
+        A residual agent adds them, times ``residual_scale``, to its base law's
+        actions for the raw env ``observation`` (n, 4) and clips the sum.
+        """
         raw = np.clip(np.asarray(raw, dtype=np.float32).reshape(self.n, 1), -1.0, 1.0)
+        if self.base is not None:
+            if observation is None:
+                raise ValueError("a residual agent's action needs the env observation its base law acts on")
+            base, self.base_state = self.base.predict(np.asarray(observation).reshape(self.n, -1), self.base_state)
+            raw = np.clip(base.reshape(self.n, 1) + self.spec.residual_scale * raw, -1.0, 1.0).astype(np.float32)
         if self.spec.action_filter_hz is None:
             applied = raw
         else:

@@ -27,6 +27,7 @@ class FeatureVecEnv(VecEnvWrapper):
         force_rate_penalty: Weight ``w`` of a training-only reward term
             ``-w ((a_k - a_{k-1}))^2`` on the applied action (a fraction of
             ``max_force``; ``a_{-1} = 0``); 0: the env's reward unchanged.
+        base: A residual agent's base law (:func:`agents.features.base_law`), None otherwise.
     """
 
     def __init__(
@@ -35,6 +36,7 @@ class FeatureVecEnv(VecEnvWrapper):
         kind: str = DEFAULT_FEATURES,
         memory: MemorySpec | None = None,
         force_rate_penalty: float = 0.0,
+        base: Any = None,
     ) -> None:
         spec = memory or MemorySpec()
         space = memory_space(venv.observation_space, spec, kind) if spec.stateful else None
@@ -47,11 +49,13 @@ class FeatureVecEnv(VecEnvWrapper):
         # The memory also holds the last applied action that the penalty differences against.
         self._stateful = spec.stateful or self.force_rate_penalty > 0
         n_features = feature_space(venv.observation_space, kind).shape[0]
-        self.memory = AgentMemory(spec, venv.num_envs, n_features)
+        self.memory = AgentMemory(spec, venv.num_envs, n_features, base)
         self._rate = np.zeros(venv.num_envs, dtype=np.float32)
+        self._obs: np.ndarray | None = None  # the env's last observations, which a base law acts on
 
     def reset(self) -> np.ndarray:
-        f = features(self.venv.reset(), self.kind)
+        self._obs = self.venv.reset()
+        f = features(self._obs, self.kind)
         if not self._stateful:
             return f
         self.memory.reset()
@@ -65,12 +69,13 @@ class FeatureVecEnv(VecEnvWrapper):
             self.venv.step_async(actions)
             return
         previous = self.memory.action.copy()
-        applied = self.memory.apply(actions)
+        applied = self.memory.apply(actions, self._obs)
         self._rate = (applied - previous)[:, 0]
         self.venv.step_async(applied)
 
     def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
         obs, rewards, dones, infos = self.venv.step_wait()
+        self._obs = obs
         if not self._stateful:
             for info in infos:
                 # SB3 bootstraps truncated episodes from this observation: map it too.

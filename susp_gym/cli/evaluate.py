@@ -89,7 +89,8 @@ def resolve_policy(
         elif not agents_available():
             raise ValueError(f"cannot load {name!r}: {AGENTS_NEED}")
         agent = _load_agent_once(name, trust_model)
-        return lambda env: agent
+        # A residual agent builds its base law from each env's nominal model; the others are env-free.
+        return lambda env: agent.with_env(env)
     raise ValueError(
         f"unknown policy {name!r}; choose from {[*policy_names(), 'all']} or give a path to a model .zip or .onnx"
     )

@@ -35,6 +35,7 @@ from __future__ import annotations
 import argparse
 import getpass
 import json
+import math
 import os
 import platform
 import shutil
@@ -155,6 +156,7 @@ def config_from_args(args: argparse.Namespace, argv: list[str]) -> TrainConfig:
     if args.n_envs is not None:
         hp["n_envs"] = args.n_envs
     check_hyperparams(args.algo, hp)
+    check_residual(hp)
     total = 100_000 if args.total_timesteps is None else args.total_timesteps
     for name, value, low in (
         ("--total-timesteps", total, 1),
@@ -187,6 +189,16 @@ def config_from_args(args: argparse.Namespace, argv: list[str]) -> TrainConfig:
         checkpoint_freq=args.checkpoint_freq,
         command=" ".join(["python", "train.py", *argv]),
     )
+
+
+def check_residual(hp: dict[str, Any]) -> None:
+    """A residual agent's base law must be a classical controller name (``-p residual=dlqr``)."""
+    from agents.features import MemorySpec
+    from baselines import CONTROLLERS
+
+    spec = MemorySpec.from_json(hp)
+    if spec.residual is not None and spec.residual not in CONTROLLERS:
+        raise ValueError(f"residual must be null or one of {sorted(CONTROLLERS)}, got {spec.residual!r}")
 
 
 def check_env_kwargs(option: str, env_kwargs: dict[str, Any]) -> None:
@@ -237,6 +249,7 @@ def make_train_env(cfg: TrainConfig, normalize: bool, run_dir: Path | None = Non
     from stable_baselines3.common.vec_env import VecNormalize
 
     import susp_gym  # noqa: F401  (registers the env)
+    from agents.features import base_law
     from agents.policy_file import NORMALIZE_JSON
     from agents.vec_env import FeatureVecEnv
 
@@ -250,7 +263,10 @@ def make_train_env(cfg: TrainConfig, normalize: bool, run_dir: Path | None = Non
     else:
         venv = make_vec_env(lambda: gym.make(ENV_ID, **cfg.env_kwargs), n_envs=n_envs, seed=base_seed)
     rate = float(cfg.hyperparams.get("force_rate_penalty", 0.0))
-    venv = FeatureVecEnv(venv, feature_set, memory=memory_spec(cfg), force_rate_penalty=rate)
+    spec = memory_spec(cfg)
+    # A residual agent's base law, from the nominal model of the training env (the same for every car).
+    base = base_law(spec, gym.make(ENV_ID, **cfg.env_kwargs)) if spec.residual is not None else None
+    venv = FeatureVecEnv(venv, feature_set, memory=spec, force_rate_penalty=rate, base=base)
     if normalize:
         venv = VecNormalize(venv, norm_obs=True, norm_reward=False)
         stats = run_dir / NORMALIZE_JSON if run_dir is not None else None
@@ -275,10 +291,14 @@ def make_callbacks(cfg: TrainConfig, run_dir: Path, progress: bool) -> list[Any]
     class EvalMetricsCallback(BaseCallback):
         """Every ``eval_freq`` env steps: score the deterministic policy on held-out seeds of the selection env.
 
-        The best model is the one with the lowest mean RMS body acceleration among
-        the evaluations in which every episode kept |RSD| < 1 and |RTF| < 1 and ran
-        to the end (the benchmark's criterion, on seeds the benchmark never uses,
-        on the env of ``--eval-env-kwargs``, by default the training env).
+        The best model is the one with the fewest episodes outside the limits
+        (ended early, or |RSD| >= 1, or |RTF| >= 1: the benchmark's criterion),
+        then the lowest mean RMS body acceleration, on seeds the benchmark never
+        uses, on the env of ``--eval-env-kwargs`` (by default the training env).
+        On roads where every model leaves the limits sometimes (the passive car
+        lifts the tire on the rough draws of ``road="mix"``) it is still the one
+        that leaves them least. A residual agent is also evaluated before its
+        first update.
         """
 
         def __init__(self) -> None:
@@ -286,15 +306,16 @@ def make_callbacks(cfg: TrainConfig, run_dir: Path, progress: bool) -> list[Any]
             self.env = gym.make(ENV_ID, **selection_env_kwargs(cfg))
             self.memory = memory_spec(cfg)
             self.last_eval = 0
-            self.best = float("inf")
+            self.best = (math.inf, math.inf)  # (episodes outside the limits, mean rms_acc) of the best model
             self.log_path = run_dir / "evaluations.jsonl"
 
         def _on_training_start(self) -> None:
             self.last_eval = (self.num_timesteps // cfg.eval_freq) * cfg.eval_freq if cfg.eval_freq else 0
             # Resumed: the rows up to the checkpoint (trim_evaluations dropped later ones); keep the best so far.
             for row in read_evaluations(self.log_path):
-                if row.get("within_limits"):
-                    self.best = min(self.best, row["rms_acc"])
+                self.best = min(self.best, selection_key(row))
+            if cfg.eval_freq and self.num_timesteps == 0 and self.memory.residual is not None:
+                self.evaluate()  # a residual agent untrained is its base law (nearly): a candidate too
 
         def _on_step(self) -> bool:
             if cfg.eval_freq and self.num_timesteps - self.last_eval >= cfg.eval_freq:
@@ -311,7 +332,7 @@ def make_callbacks(cfg: TrainConfig, run_dir: Path, progress: bool) -> list[Any]
                 clip_obs=vn.clip_obs if vn else 10.0,
                 feature_set=str(cfg.hyperparams.get("features", "full")),
                 memory=self.memory,
-            )
+            ).with_env(self.env)
             rows = [
                 episode_metrics(rollout(self.env, agent, seed=EVAL_SEED_BASE + i)) for i in range(cfg.eval_episodes)
             ]
@@ -319,20 +340,27 @@ def make_callbacks(cfg: TrainConfig, run_dir: Path, progress: bool) -> list[Any]
             s["max_peak_rsd"] = max(r["peak_rsd"] for r in rows)
             s["max_peak_rtf"] = max(r["peak_rtf"] for r in rows)
             within = within_limits(rows)
+            outside = sum(not within_limits([r]) for r in rows)  # episodes outside the limits
             keys = (*EVAL_KEYS, "max_peak_rsd", "max_peak_rtf")
             for k in keys:
                 self.logger.record(f"eval/{k}", s[k])
-            row = {"timesteps": self.num_timesteps, **{k: s[k] for k in keys}, "within_limits": within}
+            row = {
+                "timesteps": self.num_timesteps,
+                **{k: s[k] for k in keys},
+                "within_limits": within,
+                "outside_limits": outside,
+            }
             rows = [r for r in read_evaluations(self.log_path) if r["timesteps"] < self.num_timesteps]
             atomic_write_text(self.log_path, "".join(json.dumps(r) + "\n" for r in [*rows, row]))
-            if within and s["rms_acc"] < self.best:
-                self.best = s["rms_acc"]
+            best = selection_key(row) < self.best
+            if best:
+                self.best = selection_key(row)
                 save_model(self.model, run_dir / "best_model.zip", vn, run_dir / "best_model.vecnormalize.json")
             save_last(self.model, run_dir)  # the checkpoint --resume continues from
             print(
                 f"eval @ {self.num_timesteps}: rms_acc {s['rms_acc']:.4f} peak_acc {s['peak_acc']:.3f} "
                 f"peak_rsd {s['peak_rsd']:.3f} peak_rtf {s['peak_rtf']:.3f} failures {s['failure_rate']:.0%}"
-                f"{'  (best)' if within and s['rms_acc'] == self.best else ''}",
+                f"{'  (best)' if best else ''}",
                 flush=True,
             )
             return row
@@ -367,6 +395,15 @@ def make_callbacks(cfg: TrainConfig, run_dir: Path, progress: bool) -> list[Any]
     if progress:
         callbacks.append(TqdmCallback())
     return callbacks
+
+
+def selection_key(row: dict[str, Any]) -> tuple[float, float]:
+    """What the best model minimises: (selection episodes outside the limits, mean rms_acc).
+
+    Rows from before ``outside_limits`` was recorded count 0 if all were within the limits, else infinity.
+    """
+    outside = row.get("outside_limits", 0 if row.get("within_limits") else math.inf)
+    return float(outside), float(row["rms_acc"])
 
 
 def atomic_write_text(path: Path, text: str) -> None:
@@ -575,7 +612,7 @@ def train(
     record["interrupted"] = interrupted
     record["cpu"] = platform.processor() or platform.machine()
     if not (run_dir / "best_model.zip").is_file():
-        # No evaluation within the limits yet: the last model is the best there is.
+        # No evaluation yet (--eval-freq 0 or a run shorter than it): the last model is the best there is.
         shutil.copyfile(run_dir / "last_model.zip", run_dir / ".tmp.best_model.zip")
         os.replace(run_dir / ".tmp.best_model.zip", run_dir / "best_model.zip")
         if (run_dir / "vecnormalize.json").is_file():
