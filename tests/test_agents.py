@@ -516,3 +516,82 @@ def test_a_stateful_agent_round_trips_through_a_policy_file_and_onnx(tmp_path) -
             act, states[i] = a.predict(o, state=states[i], episode_start=start)
             outs.append(act)
         np.testing.assert_allclose(outs[1], outs[0], rtol=0, atol=1e-5)
+
+
+RESIDUAL = MemorySpec(residual="dlqr", residual_scale=0.25)
+
+
+def test_a_residual_agent_with_a_silent_network_is_its_base_law_and_shifts_by_its_scale() -> None:
+    # Network output 0: the closed loop is dlqr's (the body-height memory included); output 1: +0.25 of full force.
+    from baselines import DLQR
+    from susp_gym.evaluation import rollout
+
+    env = gym.make("QuarterCarActive-v0", episode_seconds=3.0)
+    base = rollout(env, DLQR.from_env(env), seed=2)
+    silent = rollout(env, Agent(_Constant(0.0), memory=RESIDUAL).with_env(env), seed=2)
+    assert np.ptp(base.force) > 100
+    np.testing.assert_array_equal(silent.force, base.force)
+    obs = np.random.default_rng(0).normal(scale=[0.05, 0.2, 0.05, 0.5], size=(50, 4))
+    law = DLQR.from_env(env)
+    expected, state = [], None
+    for k, o in enumerate(obs):
+        a, state = law.predict(o, state=state, episode_start=np.array([k == 0]))
+        expected.append(np.clip(a[0] + 0.25 * 1.0, -1, 1))
+    pushed, state = Agent(_Constant(3.0), memory=RESIDUAL).with_env(env), None  # 3.0 is clipped to 1 first
+    got = []
+    for k, o in enumerate(obs):
+        a, state = pushed.predict(o, state=state, episode_start=np.array([k == 0]))
+        got.append(a[0])
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-6)
+
+
+def test_residual_training_wrapper_and_agent_drive_the_same_forces() -> None:
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from agents.features import base_law
+    from susp_gym.evaluation import rollout
+
+    env = gym.make("QuarterCarActive-v0", **SHORT_ROAD)
+    inner = make_vec_env(lambda: gym.make("QuarterCarActive-v0", **SHORT_ROAD), n_envs=1, seed=0)
+    venv = FeatureVecEnv(inner, memory=RESIDUAL, base=base_law(RESIDUAL, env))
+    model = _sac_on(venv, seed=3)
+    x, forces = venv.reset(), []
+    for _ in range(60):  # two episodes: the base law's memory restarts with each
+        raw, _ = model.predict(x, deterministic=True)
+        x, _, _, infos = venv.step(raw)
+        forces.append(infos[0]["force"])
+    traj = rollout(env, Agent(model, memory=RESIDUAL).with_env(env), seed=0)
+    assert np.ptp(traj.force) > 1
+    for start in (0, 30):
+        np.testing.assert_allclose(forces[start : start + 30], traj.force, rtol=0, atol=1e-9)
+
+
+def test_residual_agents_check_their_base_law_and_refuse_onnx(tmp_path) -> None:
+    from agents.export import export_onnx
+    from agents.features import AgentMemory, base_law
+    from agents.ship import write_agent_file
+
+    with pytest.raises(ValueError, match="residual_scale"):
+        MemorySpec(residual="dlqr", residual_scale=0.0)
+    with pytest.raises(ValueError, match="residual must be one of"):
+        base_law(MemorySpec(residual="nope"), gym.make("QuarterCarActive-v0"))
+    with pytest.raises(ValueError, match="needs the env"):
+        base_law(RESIDUAL, None)
+    with pytest.raises(ValueError, match="base law"):
+        AgentMemory(RESIDUAL, 1, 4)
+    with pytest.raises(ValueError, match="with_env"):
+        Agent(_Constant(0.0), memory=RESIDUAL).predict(np.zeros(4))
+    assert RESIDUAL.stateful and MemorySpec.from_json(RESIDUAL.to_json()) == RESIDUAL
+    # Through a policy file: the spec comes back, and the base law is built from the env it is handed.
+    env = gym.make("QuarterCarActive-v0", episode_seconds=1.0)
+    from stable_baselines3.common.env_util import make_vec_env
+
+    venv = FeatureVecEnv(make_vec_env(lambda: env, 1, seed=0), memory=RESIDUAL, base=base_law(RESIDUAL, env))
+    agent = Agent(_sac_on(venv, seed=1), memory=RESIDUAL, name="res")
+    write_agent_file(agent, tmp_path / "res.zip", "sac", {"policy_kwargs": {"net_arch": [16, 16]}}, "res")
+    again = load_agent(tmp_path / "res.zip", gym.make("QuarterCarActive-v0"))
+    assert again.memory == RESIDUAL and again.base is not None
+    o = np.array([0.01, 0.1, 0.0, -0.2])
+    np.testing.assert_array_equal(again.predict(o)[0], agent.with_env(env).predict(o)[0])
+    with pytest.raises(ValueError, match="not exported to ONNX"):
+        export_onnx(again, tmp_path / "res.onnx")

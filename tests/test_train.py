@@ -410,3 +410,47 @@ def test_selection_defaults_to_the_training_env_and_seed_sets_are_disjoint() -> 
     selection = set(range(train.EVAL_SEED_BASE, train.TRAIN_SEED_BASE))
     training = {train.TRAIN_SEED_BASE + train.SEED_STRIDE * s + i for s in range(5) for i in range(train.SEED_STRIDE)}
     assert not (scoring & selection) and not (selection & training) and not (scoring & training)
+
+
+def test_a_residual_agent_trains_on_its_base_law_is_evaluated_before_its_first_update_and_loads(
+    tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    from agents import load_agent
+    from agents.features import MemorySpec
+    from baselines import DLQR
+    from susp_gym.evaluation import evaluate
+
+    run = tmp_path / "run"
+    args = ["--algo", "ppo", "--total-timesteps", "128", "--out", str(run), "--no-progress", "--eval-freq", "128"]
+    args += ["--eval-episodes", "1", *SHORT["ppo"], "-p", "residual=dlqr", "-p", "residual_scale=0.1"]
+    args += ["--env-kwargs", '{"episode_seconds": 0.5, "noise": false}']
+    proc = main_in_process(args, capsys)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    record = json.loads((run / "config.json").read_text())
+    assert MemorySpec.from_json(record["memory"]) == MemorySpec(residual="dlqr", residual_scale=0.1)
+    rows = [json.loads(line) for line in (run / "evaluations.jsonl").read_text().splitlines()]
+    assert [r["timesteps"] for r in rows] == [0, 128] and all("outside_limits" in r for r in rows)
+    # Before any update PPO's action mean is near 0: the agent is dlqr to within the scale's share of it.
+    env_kwargs = {"episode_seconds": 0.5, "noise": False}
+    base = evaluate("dlqr", DLQR.from_env, env_kwargs=env_kwargs, episodes=1).summary["rms_acc"]
+    assert rows[0]["rms_acc"] == pytest.approx(base, rel=0.05)
+    agent = load_agent(run / "best_model.zip")  # unbound: the evaluation binds it to each env
+    res = evaluate("res", lambda env: agent.with_env(env), env_kwargs=env_kwargs, episodes=1)
+    assert res.summary["steps"] == 50
+    with pytest.raises(ValueError, match="residual must be null or one of"):
+        from susp_gym.cli import train
+
+        train.config_from_args(train.build_parser().parse_args(["-p", "residual=nope"]), [])
+
+
+def test_the_best_model_is_the_one_fewest_episodes_outside_the_limits_then_lowest_rms() -> None:
+    from susp_gym.cli.train import selection_key
+
+    rows = [
+        {"rms_acc": 0.9, "outside_limits": 2, "within_limits": False},
+        {"rms_acc": 1.1, "outside_limits": 1, "within_limits": False},
+        {"rms_acc": 1.0, "outside_limits": 1, "within_limits": False},
+        {"rms_acc": 0.5, "within_limits": False},  # a row from before outside_limits: never preferred
+    ]
+    assert min(rows, key=selection_key) is rows[2]
+    assert selection_key({"rms_acc": 0.3, "within_limits": True}) == (0.0, 0.3)

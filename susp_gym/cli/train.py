@@ -280,12 +280,11 @@ def make_train_env(cfg: TrainConfig, normalize: bool, run_dir: Path | None = Non
 
 def make_callbacks(cfg: TrainConfig, run_dir: Path, progress: bool) -> list[Any]:
     """Periodic held-out evaluation (shared metrics, best model) and the progress bar."""
-    import gymnasium as gym
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import VecNormalize
 
     from agents.agent import Agent
-    from susp_gym.evaluation import rollout
+    from susp_gym.evaluation import run_episodes
     from susp_gym.metrics import aggregate, episode_metrics, within_limits
 
     class EvalMetricsCallback(BaseCallback):
@@ -303,7 +302,6 @@ def make_callbacks(cfg: TrainConfig, run_dir: Path, progress: bool) -> list[Any]
 
         def __init__(self) -> None:
             super().__init__()
-            self.env = gym.make(ENV_ID, **selection_env_kwargs(cfg))
             self.memory = memory_spec(cfg)
             self.last_eval = 0
             self.best = (math.inf, math.inf)  # (episodes outside the limits, mean rms_acc) of the best model
@@ -332,9 +330,12 @@ def make_callbacks(cfg: TrainConfig, run_dir: Path, progress: bool) -> list[Any]
                 clip_obs=vn.clip_obs if vn else 10.0,
                 feature_set=str(cfg.hyperparams.get("features", "full")),
                 memory=self.memory,
-            ).with_env(self.env)
+            )
+            seeds = range(EVAL_SEED_BASE, EVAL_SEED_BASE + cfg.eval_episodes)
+            # The cars of the batched env, as evaluate() runs them: the same numbers as one env per episode.
             rows = [
-                episode_metrics(rollout(self.env, agent, seed=EVAL_SEED_BASE + i)) for i in range(cfg.eval_episodes)
+                episode_metrics(t)
+                for t in run_episodes(agent.with_env, seeds, selection_env_kwargs(cfg), env_id=ENV_ID)
             ]
             s = aggregate(rows)
             s["max_peak_rsd"] = max(r["peak_rsd"] for r in rows)
