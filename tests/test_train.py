@@ -453,4 +453,7 @@ def test_the_best_model_is_the_one_fewest_episodes_outside_the_limits_then_lowes
         {"rms_acc": 0.5, "within_limits": False},  # a row from before outside_limits: never preferred
     ]
     assert min(rows, key=selection_key) is rows[2]
+    # A diverged episode's figures do not decide between models with as many episodes outside the limits.
+    diverged = {"rms_acc": 4e4, "rms_acc_completed": 0.8, "outside_limits": 1}
+    assert min([*rows, diverged], key=selection_key) is diverged
     assert selection_key({"rms_acc": 0.3, "within_limits": True}) == (0.0, 0.3)

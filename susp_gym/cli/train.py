@@ -292,7 +292,8 @@ def make_callbacks(cfg: TrainConfig, run_dir: Path, progress: bool) -> list[Any]
 
         The best model is the one with the fewest episodes outside the limits
         (ended early, or |RSD| >= 1, or |RTF| >= 1: the benchmark's criterion),
-        then the lowest mean RMS body acceleration, on seeds the benchmark never
+        then the lowest mean RMS body acceleration over the episodes that ran to
+        the end, on seeds the benchmark never
         uses, on the env of ``--eval-env-kwargs`` (by default the training env).
         On roads where every model leaves the limits sometimes (the passive car
         lifts the tire on the rough draws of ``road="mix"``) it is still the one
@@ -345,11 +346,14 @@ def make_callbacks(cfg: TrainConfig, run_dir: Path, progress: bool) -> list[Any]
             keys = (*EVAL_KEYS, "max_peak_rsd", "max_peak_rtf")
             for k in keys:
                 self.logger.record(f"eval/{k}", s[k])
+            completed = [r["rms_acc"] for r in rows if not r["failed"]]
             row = {
                 "timesteps": self.num_timesteps,
                 **{k: s[k] for k in keys},
                 "within_limits": within,
                 "outside_limits": outside,
+                # A failed episode's figures include the step it diverged in: rank on the completed ones.
+                "rms_acc_completed": float(np.mean(completed)) if completed else math.inf,
             }
             rows = [r for r in read_evaluations(self.log_path) if r["timesteps"] < self.num_timesteps]
             atomic_write_text(self.log_path, "".join(json.dumps(r) + "\n" for r in [*rows, row]))
@@ -399,12 +403,12 @@ def make_callbacks(cfg: TrainConfig, run_dir: Path, progress: bool) -> list[Any]
 
 
 def selection_key(row: dict[str, Any]) -> tuple[float, float]:
-    """What the best model minimises: (selection episodes outside the limits, mean rms_acc).
+    """What the best model minimises: (selection episodes outside the limits, mean rms_acc of the completed ones).
 
     Rows from before ``outside_limits`` was recorded count 0 if all were within the limits, else infinity.
     """
     outside = row.get("outside_limits", 0 if row.get("within_limits") else math.inf)
-    return float(outside), float(row["rms_acc"])
+    return float(outside), float(row.get("rms_acc_completed", row["rms_acc"]))
 
 
 def atomic_write_text(path: Path, text: str) -> None:

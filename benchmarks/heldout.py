@@ -1,0 +1,170 @@
+"""Held-out scoreboard of trained agents: the roads they never saw, against passive and the classical fronts.
+
+    python benchmarks/heldout.py runs/a/best_model.zip runs/b/best_model.zip ...   # one model per training seed
+    python benchmarks/heldout.py --sweep sweeps/res-ppo                            # every trial of a sweep
+    python benchmarks/heldout.py sac ppo --episodes 20 --out heldout.json          # shipped agents by name
+
+Scoring, as in docs/RL.md's held-out protocol (no training or selection seed is
+used here):
+
+* the paper road, noise seeds ``0 .. episodes - 1``;
+* ISO 8608 class C at 20 m/s, road seeds ``0 .. episodes - 1`` (a new
+  realisation per seed).
+
+On each road the script scores passive and the classical families without
+preview (``dlqr`` and ``mpc`` over their knob values, the same evaluation path
+and seeds) and compares every model with the better of the two fronts at the
+model's own mean peak RSD (:func:`susp_gym.fronts.rms_at`). Outside the
+fronts' range of peak RSD the nearest end point is used, and the table says so:
+left of it the ratio is an upper bound (the front only rises to the left),
+right of it a lower bound. Over the models (one per training seed) it prints
+the IQM of each figure with a 95 % bootstrap CI (rliable) and the worst model.
+The robustness suite is a separate command (docs/RL.md):
+``python evaluate.py --suite robustness --policy passive,dlqr,mpc,MODEL --episodes 1000``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+ROADS: dict[str, dict[str, Any]] = {"paper": {}, "iso8608-C 20 m/s": {"road": "iso8608-C", "speed": 20.0}}
+FAMILIES = ("dlqr", "mpc")  # the best classical controllers without preview (docs/CONTROL.md)
+
+
+def front_ratio(rms: float, rsd: float, fronts: list[Any]) -> tuple[float, str]:
+    """``rms`` over the best front's RMS at peak RSD ``rsd``, and where that was read (``""``, ``"<"``, ``">"``)."""
+    from susp_gym.fronts import rms_at
+
+    best, where = math.inf, ""
+    for front in fronts:
+        pts = sorted((p for p in front.points if p.admissible), key=lambda p: p.rsd)
+        if not pts:
+            continue
+        value, side = rms_at(front, rsd), ""
+        if math.isnan(value):  # outside the family's range: its nearest end point
+            end = pts[0] if rsd < pts[0].rsd else pts[-1]
+            value, side = end.rms, "<" if rsd < pts[0].rsd else ">"
+        if value < best:
+            best, where = value, side
+    return rms / best, where
+
+
+def score_model(name: str, path: str, env_kwargs: dict[str, Any], episodes: int) -> dict[str, Any]:
+    """One model on one road: the table row's figures (means, worst peaks, failures)."""
+    from agents import load_agent
+    from susp_gym.evaluation import evaluate
+
+    agent = load_agent(path)
+    res = evaluate(name, agent.with_env, env_kwargs=env_kwargs, episodes=episodes, seed=0)
+    return summary_of(res)
+
+
+def summary_of(res: Any) -> dict[str, Any]:
+    s = res.summary
+    return {
+        "rms_acc": s["rms_acc"],
+        "peak_acc": s["peak_acc"],
+        "max_peak_acc": max(r["peak_acc"] for r in res.episodes),
+        "peak_rsd": s["peak_rsd"],
+        "max_peak_rsd": max(r["peak_rsd"] for r in res.episodes),
+        "max_peak_rtf": max(r["peak_rtf"] for r in res.episodes),
+        "rms_force_rate": s["rms_force_rate"],
+        "failures": sum(bool(r["failed"]) for r in res.episodes),
+    }
+
+
+def models_of(args: argparse.Namespace) -> dict[str, str]:
+    """Label -> model path (or shipped name), from the arguments and ``--sweep``'s trials."""
+    models = {Path(m).parent.name if m.endswith(".zip") else m: m for m in args.models}
+    if args.sweep is not None:
+        for run in sorted((args.sweep / "runs").glob("*")):
+            if (run / "best_model.zip").is_file():
+                models[run.name] = str(run / "best_model.zip")
+    if not models:
+        raise SystemExit("give model paths, shipped agent names or --sweep SWEEP_DIR")
+    return models
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("models", nargs="*", help="model files (.zip) or shipped agent names")
+    parser.add_argument("--sweep", type=Path, default=None, help="a sweep directory: every trial's best model")
+    parser.add_argument("--episodes", type=int, default=20, help="scoring seeds per road (0 .. N-1)")
+    parser.add_argument("--out", type=Path, default=None, help="write the figures as JSON here")
+    args = parser.parse_args(argv)
+    if args.episodes < 5:
+        parser.error(f"--episodes must be >= 5, got {args.episodes}")
+
+    import numpy as np
+
+    import susp_gym  # noqa: F401  (registers the env)
+    from agents.sweep_stats import interval_estimates
+    from baselines import CONTROLLERS
+    from susp_gym.evaluation import evaluate
+    from susp_gym.fronts import family_front
+
+    models = models_of(args)
+    t0 = time.perf_counter()
+    out: dict[str, Any] = {"episodes": args.episodes, "roads": {}}
+    for road, env_kwargs in ROADS.items():
+        passive = summary_of(evaluate("passive", CONTROLLERS["passive"].from_env, env_kwargs, args.episodes, 0))
+        fronts = [family_front(f, CONTROLLERS[f], env_kwargs, episodes=args.episodes) for f in FAMILIES]
+        defaults = {f: summary_of(evaluate(f, CONTROLLERS[f].from_env, env_kwargs, args.episodes, 0)) for f in FAMILIES}
+        rows = {}
+        for label, path in models.items():
+            row = score_model(label, path, env_kwargs, args.episodes)
+            row["vs_passive"] = row["rms_acc"] / passive["rms_acc"] - 1.0
+            row["vs_front"], row["front_side"] = front_ratio(row["rms_acc"], row["peak_rsd"], fronts)
+            rows[label] = row
+        stats = {}
+        if len(rows) >= 2:
+            for key in ("rms_acc", "vs_passive", "vs_front", "max_peak_rsd", "peak_acc"):
+                vals = np.array([r[key] for r in rows.values()])
+                stats[key] = {**interval_estimates(vals, reps=2000), "worst": float(vals.max())}
+        out["roads"][road] = {
+            "env_kwargs": env_kwargs,
+            "passive": passive,
+            "classical": defaults,
+            "fronts": {f.name: [{"label": p.label, **p.summary} for p in f.points] for f in fronts},
+            "models": rows,
+            "over_models": stats,
+        }
+        print(f"\n## {road} (seeds 0-{args.episodes - 1})\n")
+        print(
+            "| policy | rms_acc | vs passive | vs best front | peak_acc (max) | peak RSD (max) | max RTF "
+            "| force rate kN/s | failures |"
+        )
+        print("|---|---|---|---|---|---|---|---|---|")
+        for label, r in [("passive", passive), *defaults.items(), *rows.items()]:
+            vp = "-" if label == "passive" else f"{r['rms_acc'] / passive['rms_acc'] - 1:+.1%}"
+            vf = f"{r['vs_front']:.3f}{r['front_side']}" if "vs_front" in r else "-"
+            print(
+                f"| {label} | {r['rms_acc']:.4f} | {vp} | {vf} | {r['peak_acc']:.3f} ({r['max_peak_acc']:.3f}) "
+                f"| {r['peak_rsd']:.3f} ({r['max_peak_rsd']:.3f}) | {r['max_peak_rtf']:.3f} "
+                f"| {r['rms_force_rate'] / 1e3:.1f} | {r['failures']} |"
+            )
+        for key, st in stats.items():
+            lo, hi = st["iqm_ci95"]
+            print(
+                f"{key}: IQM {st['iqm']:.4f} [95 % CI {lo:.4f}, {hi:.4f}], mean {st['mean']:.4f}, "
+                f"worst {st['worst']:.4f}"
+            )
+    out["wall_s"] = round(time.perf_counter() - t0, 1)
+    print(f"\n{len(models)} model(s), {args.episodes} seeds per road, {out['wall_s']} s")
+    if args.out is not None:
+        args.out.write_text(json.dumps(out, indent=2))
+        print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
