@@ -7,8 +7,9 @@ the policy's weights and JSON, no pickle; the run's ``best_model.zip`` by defaul
 read the same safe way, its VecNormalize statistics included), and ``<name>.json``:
 the training command, seed, steps, wall time and steps per second from the run's
 ``config.json``, and the evaluation figures of
-:func:`susp_gym.evaluation.evaluate` over ``--episodes`` noise seeds from 0 on
-the run's env (the paper road by default).
+:func:`susp_gym.evaluation.evaluate` over ``--episodes`` seeds from 0 on
+``--env-kwargs`` (default: the paper road, the benchmark's scoring road, whatever
+the run trained on).
 """
 
 from __future__ import annotations
@@ -52,9 +53,18 @@ def write_agent_file(agent: Agent, dst: Path, algo: str, hyperparams: dict[str, 
 
 
 def ship(
-    run_dir: Path, name: str, model_file: str = "best_model.zip", episodes: int = 5, machine: str | None = None
+    run_dir: Path,
+    name: str,
+    model_file: str = "best_model.zip",
+    episodes: int = 5,
+    machine: str | None = None,
+    env_kwargs: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Ship ``run_dir/model_file`` as agent ``name``; returns the record written to ``<name>.json``."""
+    """Ship ``run_dir/model_file`` as agent ``name``; returns the record written to ``<name>.json``.
+
+    ``env_kwargs`` is the env of the recorded evaluation (None: the paper road).
+    """
+    from susp_gym.cli.train import selection_key
     from susp_gym.evaluation import evaluate
 
     record = json.loads((run_dir / CONFIG_NAME).read_text())
@@ -67,18 +77,18 @@ def ship(
     log = run_dir / "evaluations.jsonl"
     if log.is_file():
         evals = [json.loads(line) for line in log.read_text().splitlines()]
-    res = evaluate(name, lambda env: load_agent(dst, env), env_kwargs=record["env_kwargs"], episodes=episodes, seed=0)
+    score_kwargs = dict(env_kwargs or {})
+    res = evaluate(name, lambda env: load_agent(dst, env), env_kwargs=score_kwargs, episodes=episodes, seed=0)
     evaluation = {k: res.summary[k] for k in REPORT_KEYS}
     evaluation.update({f"{k}_std": res.summary[f"{k}_std"] for k in REPORT_KEYS if f"{k}_std" in res.summary})
     evaluation["max_peak_rsd"] = max(r["peak_rsd"] for r in res.episodes)
     evaluation["max_peak_rtf"] = max(r["peak_rtf"] for r in res.episodes)
     evaluation["episodes"] = episodes
+    evaluation["env_kwargs"] = score_kwargs
     evaluation["seeds"] = f"0..{episodes - 1}"
     best_at = None
-    if model_file == "best_model.zip":
-        within = [e for e in evals if e.get("within_limits")]
-        if within:
-            best_at = min(within, key=lambda e: e["rms_acc"])["timesteps"]
+    if model_file == "best_model.zip" and evals:  # train.py's rule: fewest episodes outside the limits, then rms
+        best_at = min(evals, key=selection_key)["timesteps"]
     out = {
         "name": name,
         "algo": record["algo"],
@@ -94,6 +104,7 @@ def ship(
         "machine": machine,
         "torch_threads": record.get("torch_threads"),
         "env_kwargs": record["env_kwargs"],
+        "eval_env_kwargs": record.get("eval_env_kwargs"),
         "hyperparams": record["hyperparams"],
         "versions": record.get("versions"),
         "evaluation": evaluation,
@@ -111,10 +122,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--model", default="best_model.zip", help="model file in the run (best_model.zip)")
     parser.add_argument("--episodes", type=int, default=5, help="evaluation noise seeds (0, 1, ...)")
     parser.add_argument("--machine", default=None, help="what the run shared its machine with, for the record")
+    parser.add_argument("--env-kwargs", default=None, help="JSON env kwargs of the recorded evaluation (paper road)")
     args = parser.parse_args(argv)
     if not (args.run_dir / CONFIG_NAME).is_file():
         parser.error(f"{args.run_dir} is not a run directory (no {CONFIG_NAME})")
-    out = ship(args.run_dir, args.name, args.model, args.episodes, args.machine)
+    from susp_gym.validation import parse_json_object
+
+    env_kwargs = parse_json_object("--env-kwargs", args.env_kwargs, '{"road": "iso8608-C"}')
+    out = ship(args.run_dir, args.name, args.model, args.episodes, args.machine, env_kwargs)
     ev = out["evaluation"]
     print(
         f"shipped {TRAINED_DIR / (args.name + '.zip')}: rms_acc {ev['rms_acc']:.4f}, peak_acc {ev['peak_acc']:.4f}, "

@@ -12,8 +12,8 @@ used here):
   realisation per seed).
 
 On each road the script scores passive and the classical families without
-preview (``dlqr`` and ``mpc`` over their knob values, the same evaluation path
-and seeds) and compares every model with the better of the two fronts at the
+preview (``lqr``, ``dlqr`` and ``mpc`` over their knob values, the same evaluation path
+and seeds) and compares every model with the lowest of the fronts at the
 model's own mean peak RSD (:func:`susp_gym.fronts.rms_at`). Outside the
 fronts' range of peak RSD the nearest end point is used, and the table says so:
 left of it the ratio is an upper bound (the front only rises to the left),
@@ -37,7 +37,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 ROADS: dict[str, dict[str, Any]] = {"paper": {}, "iso8608-C 20 m/s": {"road": "iso8608-C", "speed": 20.0}}
-FAMILIES = ("dlqr", "mpc")  # the best classical controllers without preview (docs/CONTROL.md)
+FAMILIES = ("lqr", "dlqr", "mpc")  # the classical families without preview with the lowest fronts (docs/FRONTS.md)
 
 
 def front_ratio(rms: float, rsd: float, fronts: list[Any]) -> tuple[float, str]:

@@ -112,7 +112,7 @@ def test_sac_and_ppo_are_shipped_with_their_records() -> None:
 
 @pytest.mark.parametrize("name", shipped_agents())
 def test_shipped_agent_loads_and_acts_within_bounds(name: str) -> None:
-    agent = load_agent(name)
+    agent = load_agent(name, gym.make("QuarterCarActive-v0"))  # a residual agent builds its base law from it
     obs = np.random.default_rng(2).normal(scale=[0.05, 0.2, 0.05, 0.5], size=(32, 4)).astype(np.float32)
     actions, _ = agent.predict(obs, deterministic=True)
     assert actions.shape == (32, 1)

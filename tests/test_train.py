@@ -421,7 +421,7 @@ def test_a_residual_agent_trains_on_its_base_law_is_evaluated_before_its_first_u
     from susp_gym.evaluation import evaluate
 
     run = tmp_path / "run"
-    args = ["--algo", "ppo", "--total-timesteps", "128", "--out", str(run), "--no-progress", "--eval-freq", "128"]
+    args = ["--algo", "ppo", "--total-timesteps", "256", "--out", str(run), "--no-progress", "--eval-freq", "128"]
     args += ["--eval-episodes", "1", *SHORT["ppo"], "-p", "residual=dlqr", "-p", "residual_scale=0.1"]
     args += ["--env-kwargs", '{"episode_seconds": 0.5, "noise": false}']
     proc = main_in_process(args, capsys)
@@ -429,11 +429,12 @@ def test_a_residual_agent_trains_on_its_base_law_is_evaluated_before_its_first_u
     record = json.loads((run / "config.json").read_text())
     assert MemorySpec.from_json(record["memory"]) == MemorySpec(residual="dlqr", residual_scale=0.1)
     rows = [json.loads(line) for line in (run / "evaluations.jsonl").read_text().splitlines()]
-    assert [r["timesteps"] for r in rows] == [0, 128] and all("outside_limits" in r for r in rows)
-    # Before any update PPO's action mean is near 0: the agent is dlqr to within the scale's share of it.
+    assert [r["timesteps"] for r in rows] == [0, 128, 256] and all("outside_limits" in r for r in rows)
+    # Before any update the action layer is zero: the agent is dlqr, to the last digit.
     env_kwargs = {"episode_seconds": 0.5, "noise": False}
-    base = evaluate("dlqr", DLQR.from_env, env_kwargs=env_kwargs, episodes=1).summary["rms_acc"]
-    assert rows[0]["rms_acc"] == pytest.approx(base, rel=0.05)
+    base = evaluate("dlqr", DLQR.from_env, env_kwargs=env_kwargs, episodes=1, seed=1000).summary["rms_acc"]
+    assert rows[0]["rms_acc"] == pytest.approx(base, rel=1e-12)
+    assert rows[2]["rms_acc"] != rows[0]["rms_acc"]  # after PPO's first update (at 128 steps) the residual moved
     agent = load_agent(run / "best_model.zip")  # unbound: the evaluation binds it to each env
     res = evaluate("res", lambda env: agent.with_env(env), env_kwargs=env_kwargs, episodes=1)
     assert res.summary["steps"] == 50

@@ -560,9 +560,39 @@ def build_model(cfg: TrainConfig, run_dir: Path, resume: bool) -> Any:
     kw = model_kwargs(cfg.algo, kwargs, float(train_opts["action_noise_std"]))
     policy = kw.pop("policy", "MlpPolicy")
     try:
-        return cls(policy, venv, seed=cfg.seed, device=cfg.device, tensorboard_log=str(run_dir / "tb"), verbose=0, **kw)
+        tb = str(run_dir / "tb")
+        model = cls(policy, venv, seed=cfg.seed, device=cfg.device, tensorboard_log=tb, verbose=0, **kw)
     except (TypeError, ValueError, AssertionError) as exc:  # SB3's own checks of its arguments
         raise ValueError(f"the hyperparameters do not make a {cfg.algo} model: {exc}") from exc
+    if train_opts["residual"] is not None:
+        zero_action_layer(model)
+    return model
+
+
+def zero_action_layer(model: Any) -> None:
+    """Zero the last layer of the policy's action output, so that a new residual agent starts as its base law.
+
+    SAC and TQC: the actor's ``mu`` (its mean, before the tanh); TD3 and DDPG: the
+    last linear layer of ``mu`` (actor and target); PPO and A2C: ``action_net``
+    (its mean; the log std is the config's). The layers before stay random, so the
+    gradient is not zero (residual policy learning, Silver et al. 2018, zero-initialise
+    the residual likewise).
+    """
+    import torch
+
+    policy = model.policy
+    layers = []
+    if hasattr(policy, "action_net"):
+        layers.append(policy.action_net)
+    for actor in (getattr(policy, "actor", None), getattr(policy, "actor_target", None)):
+        if actor is not None:
+            layers.append([m for m in actor.mu.modules() if isinstance(m, torch.nn.Linear)][-1])
+    if not layers:
+        raise ValueError(f"no action layer found in {type(policy).__name__} to start the residual agent from zero")
+    with torch.no_grad():
+        for layer in layers:
+            layer.weight.zero_()
+            layer.bias.zero_()
 
 
 def train(
