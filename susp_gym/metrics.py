@@ -210,8 +210,10 @@ def aggregate(rows: list[dict[str, float]]) -> dict[str, float]:
         if key == "failed":
             out["failure_rate"] = float(vals.mean())
             continue
-        out[key] = float(vals.mean())
-        out[f"{key}_std"] = float(vals.std(ddof=1)) if len(rows) > 1 else 0.0
+        # A diverged episode's figures reach 1e300 (episode_metrics): their mean and spread overflow to inf.
+        with np.errstate(over="ignore", invalid="ignore"):
+            out[key] = float(vals.mean())
+            out[f"{key}_std"] = float(vals.std(ddof=1)) if len(rows) > 1 else 0.0
     if "comfort_band" in out and "wk_rms_acc" in out:
         out["comfort_band"] = comfort_band(out["wk_rms_acc"])  # a band of the mean, not a mean of bands
     out["episodes"] = len(rows)
