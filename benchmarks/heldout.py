@@ -14,7 +14,8 @@ used here):
 On each road the script scores passive and the classical families without
 preview (``lqr``, ``dlqr`` and ``mpc`` over their knob values, the same evaluation path
 and seeds) and compares every model with the lowest of the fronts at the
-model's own mean peak RSD (:func:`susp_gym.fronts.rms_at`). Outside the
+model's own mean peak RSD: the lower envelope of all their points, interpolated
+(:func:`envelope_rms`). Outside the
 fronts' range of peak RSD the nearest end point is used, and the table says so:
 left of it the ratio is an upper bound (the front only rises to the left),
 right of it a lower bound. Over the models (one per training seed) it prints
@@ -27,11 +28,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -40,22 +42,30 @@ ROADS: dict[str, dict[str, Any]] = {"paper": {}, "iso8608-C 20 m/s": {"road": "i
 FAMILIES = ("lqr", "dlqr", "mpc")  # the classical families without preview with the lowest fronts (docs/FRONTS.md)
 
 
-def front_ratio(rms: float, rsd: float, fronts: list[Any]) -> tuple[float, str]:
-    """``rms`` over the best front's RMS at peak RSD ``rsd``, and where that was read (``""``, ``"<"``, ``">"``)."""
-    from susp_gym.fronts import rms_at
+def envelope_rms(points: list[Any], rsd: float) -> tuple[float, str]:
+    """RMS of the lower envelope of ``points`` at peak RSD ``rsd``, and where it was read (``""``, ``"<"``, ``">"``).
 
-    best, where = math.inf, ""
-    for front in fronts:
-        pts = sorted((p for p in front.points if p.admissible), key=lambda p: p.rsd)
-        if not pts:
-            continue
-        value, side = rms_at(front, rsd), ""
-        if math.isnan(value):  # outside the family's range: its nearest end point
-            end = pts[0] if rsd < pts[0].rsd else pts[-1]
-            value, side = end.rms, "<" if rsd < pts[0].rsd else ">"
-        if value < best:
-            best, where = value, side
-    return rms / best, where
+    Every point counts, admissible or not: on ISO C at 20 m/s every classical
+    member lifts the tire on some road seed (peak RTF >= 1), and the comparison is
+    at equal travel; the tire is reported beside it. Outside the points' range the
+    nearest end point is used.
+    """
+    pts = sorted(points, key=lambda p: p.rsd)
+    env: list[Any] = []
+    for p in pts:
+        if not env or p.rms < env[-1].rms:
+            env.append(p)
+    if rsd < env[0].rsd:
+        return env[0].rms, "<"
+    if rsd > env[-1].rsd:
+        return env[-1].rms, ">"
+    return float(np.interp(rsd, [p.rsd for p in env], [p.rms for p in env])), ""
+
+
+def front_ratio(rms: float, rsd: float, fronts: list[Any]) -> tuple[float, str]:
+    """``rms`` over the lowest front's RMS at peak RSD ``rsd``, and where that front was read (see envelope_rms)."""
+    value, side = envelope_rms([p for f in fronts for p in f.points], rsd)
+    return rms / value, side
 
 
 def score_model(name: str, path: str, env_kwargs: dict[str, Any], episodes: int) -> dict[str, Any]:
@@ -103,8 +113,6 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.episodes < 5:
         parser.error(f"--episodes must be >= 5, got {args.episodes}")
-
-    import numpy as np
 
     import susp_gym  # noqa: F401  (registers the env)
     from agents.sweep_stats import interval_estimates

@@ -82,6 +82,16 @@ def test_agent_applies_vecnormalize_statistics_as_vecnormalize_does() -> None:
     np.testing.assert_allclose(agent.transform(obs), venv.normalize_obs(features(obs)), rtol=1e-5, atol=1e-6)
 
 
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_the_residual_configs_are_valid_hyperparameters_of_their_algorithm(algo: str) -> None:
+    from agents.algos import CONFIG_DIR, check_hyperparams, load_hyperparams_file
+
+    hp = default_hyperparams(algo)
+    hp.update(load_hyperparams_file(CONFIG_DIR / "residual" / f"{algo}.json"))
+    check_hyperparams(algo, hp)
+    assert MemorySpec.from_json(hp).residual == "dlqr"
+
+
 def test_every_algorithm_has_committed_defaults() -> None:
     for algo in ALGOS:
         hp = default_hyperparams(algo)
