@@ -19,7 +19,9 @@ model's own mean peak RSD: the lower envelope of all their points, interpolated
 fronts' range of peak RSD the nearest end point is used, and the table says so:
 left of it the ratio is an upper bound (the front only rises to the left),
 right of it a lower bound. Over the models (one per training seed) it prints
-the IQM of each figure with a 95 % bootstrap CI (rliable) and the worst model.
+the IQM of each figure with a 95 % bootstrap CI (rliable) and the worst model
+(over the ``--sweep`` trials when a sweep is given, the others being reference
+rows).
 The robustness suite is a separate command (docs/RL.md):
 ``python evaluate.py --suite robustness --policy passive,dlqr,mpc,MODEL --episodes 1000``.
 """
@@ -42,30 +44,24 @@ ROADS: dict[str, dict[str, Any]] = {"paper": {}, "iso8608-C 20 m/s": {"road": "i
 FAMILIES = ("lqr", "dlqr", "mpc")  # the classical families without preview with the lowest fronts (docs/FRONTS.md)
 
 
-def envelope_rms(points: list[Any], rsd: float) -> tuple[float, str]:
-    """RMS of the lower envelope of ``points`` at peak RSD ``rsd``, and where it was read (``""``, ``"<"``, ``">"``).
+def envelope_rms(points: list[tuple[float, float]], rsd: float) -> tuple[float, str]:
+    """RMS of the lower envelope of ``(peak_rsd, rms_acc)`` points at ``rsd``, and where it was read (``<``, ``>``).
 
-    Every point counts, admissible or not: on ISO C at 20 m/s every classical
-    member lifts the tire on some road seed (peak RTF >= 1), and the comparison is
-    at equal travel; the tire is reported beside it. Outside the points' range the
-    nearest end point is used.
+    Points in order of peak RSD, each kept only if it improves on every point to
+    its left, joined by straight lines. Every point counts, admissible or not: on
+    ISO C at 20 m/s every classical member lifts the tire on some road seed (peak
+    RTF >= 1), and the comparison is at equal travel; the tire is reported beside
+    it. Outside the points' range the nearest end point is used.
     """
-    pts = sorted(points, key=lambda p: p.rsd)
-    env: list[Any] = []
-    for p in pts:
-        if not env or p.rms < env[-1].rms:
-            env.append(p)
-    if rsd < env[0].rsd:
-        return env[0].rms, "<"
-    if rsd > env[-1].rsd:
-        return env[-1].rms, ">"
-    return float(np.interp(rsd, [p.rsd for p in env], [p.rms for p in env])), ""
-
-
-def front_ratio(rms: float, rsd: float, fronts: list[Any]) -> tuple[float, str]:
-    """``rms`` over the lowest front's RMS at peak RSD ``rsd``, and where that front was read (see envelope_rms)."""
-    value, side = envelope_rms([p for f in fronts for p in f.points], rsd)
-    return rms / value, side
+    env: list[tuple[float, float]] = []
+    for x, y in sorted(points):
+        if not env or y < env[-1][1]:
+            env.append((x, y))
+    if rsd < env[0][0]:
+        return env[0][1], "<"
+    if rsd > env[-1][0]:
+        return env[-1][1], ">"
+    return float(np.interp(rsd, [x for x, _ in env], [y for _, y in env])), ""
 
 
 def score_model(name: str, path: str, env_kwargs: dict[str, Any], episodes: int) -> dict[str, Any]:
@@ -92,16 +88,18 @@ def summary_of(res: Any) -> dict[str, Any]:
     }
 
 
-def models_of(args: argparse.Namespace) -> dict[str, str]:
-    """Label -> model path (or shipped name), from the arguments and ``--sweep``'s trials."""
+def models_of(args: argparse.Namespace) -> tuple[dict[str, str], list[str]]:
+    """Label -> model path (or shipped name), from the arguments and ``--sweep``'s trials; the trials' labels."""
     models = {Path(m).parent.name if m.endswith(".zip") else m: m for m in args.models}
+    trials = []
     if args.sweep is not None:
         for run in sorted((args.sweep / "runs").glob("*")):
             if (run / "best_model.zip").is_file():
                 models[run.name] = str(run / "best_model.zip")
+                trials.append(run.name)
     if not models:
         raise SystemExit("give model paths, shipped agent names or --sweep SWEEP_DIR")
-    return models
+    return models, trials
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -120,29 +118,36 @@ def main(argv: list[str] | None = None) -> int:
     from susp_gym.evaluation import evaluate
     from susp_gym.fronts import family_front
 
-    models = models_of(args)
+    models, sweep_models = models_of(args)
     t0 = time.perf_counter()
     out: dict[str, Any] = {"episodes": args.episodes, "roads": {}}
     for road, env_kwargs in ROADS.items():
         passive = summary_of(evaluate("passive", CONTROLLERS["passive"].from_env, env_kwargs, args.episodes, 0))
         fronts = [family_front(f, CONTROLLERS[f], env_kwargs, episodes=args.episodes) for f in FAMILIES]
         defaults = {f: summary_of(evaluate(f, CONTROLLERS[f].from_env, env_kwargs, args.episodes, 0)) for f in FAMILIES}
+        # The classical points: every family member and each family's default (dlqr's and mpc's q1 = 50 lie
+        # between their knob values and below the line joining them).
+        points = [(q.rsd, q.rms) for f in fronts for q in f.points]
+        points += [(d["peak_rsd"], d["rms_acc"]) for d in defaults.values()]
         rows = {}
         for label, path in models.items():
             row = score_model(label, path, env_kwargs, args.episodes)
             row["vs_passive"] = row["rms_acc"] / passive["rms_acc"] - 1.0
-            row["vs_front"], row["front_side"] = front_ratio(row["rms_acc"], row["peak_rsd"], fronts)
+            front_rms, row["front_side"] = envelope_rms(points, row["peak_rsd"])
+            row["front_rms"] = front_rms
+            row["vs_front"] = row["rms_acc"] / front_rms
             rows[label] = row
         stats = {}
-        if len(rows) >= 2:
-            for key in ("rms_acc", "vs_passive", "vs_front", "max_peak_rsd", "peak_acc"):
-                vals = np.array([r[key] for r in rows.values()])
+        seeds = [label for label in rows if label in sweep_models] if sweep_models else list(rows)
+        if len(seeds) >= 2:
+            for key in ("rms_acc", "vs_passive", "vs_front", "max_peak_rsd", "peak_acc", "max_peak_rtf"):
+                vals = np.array([rows[label][key] for label in seeds])
                 stats[key] = {**interval_estimates(vals, reps=2000), "worst": float(vals.max())}
         out["roads"][road] = {
             "env_kwargs": env_kwargs,
             "passive": passive,
             "classical": defaults,
-            "fronts": {f.name: [{"label": p.label, **p.summary} for p in f.points] for f in fronts},
+            "fronts": {f.name: [{"label": q.label, **q.summary} for q in f.points] for f in fronts},
             "models": rows,
             "over_models": stats,
         }
