@@ -266,7 +266,10 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(str(exc))
     if isinstance(agent, OnnxAgent):
         parser.error(f"{args.agent} is already an ONNX model")
-    export_onnx(agent, args.onnx)
+    try:
+        export_onnx(agent, args.onnx)
+    except ValueError as exc:  # an agent the graph cannot hold (a residual agent's base law)
+        parser.error(str(exc))
     print(f"wrote {args.onnx}")
     return 0
 

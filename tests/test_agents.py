@@ -605,3 +605,8 @@ def test_residual_agents_check_their_base_law_and_refuse_onnx(tmp_path) -> None:
     np.testing.assert_array_equal(again.predict(o)[0], agent.with_env(env).predict(o)[0])
     with pytest.raises(ValueError, match="not exported to ONNX"):
         export_onnx(again, tmp_path / "res.onnx")
+    from agents.export import main as export_main
+
+    with pytest.raises(SystemExit) as exit_info:  # the command line: one line on stderr, no traceback
+        export_main([str(tmp_path / "res.zip"), "--onnx", str(tmp_path / "res.onnx")])
+    assert exit_info.value.code == 2 and not (tmp_path / "res.onnx").exists()

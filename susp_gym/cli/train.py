@@ -293,12 +293,11 @@ def make_callbacks(cfg: TrainConfig, run_dir: Path, progress: bool) -> list[Any]
         The best model is the one with the fewest episodes outside the limits
         (ended early, or |RSD| >= 1, or |RTF| >= 1: the benchmark's criterion),
         then the lowest mean RMS body acceleration over the episodes that ran to
-        the end, on seeds the benchmark never
-        uses, on the env of ``--eval-env-kwargs`` (by default the training env).
-        On roads where every model leaves the limits sometimes (the passive car
-        lifts the tire on the rough draws of ``road="mix"``) it is still the one
-        that leaves them least. A residual agent is also evaluated before its
-        first update.
+        the end, on seeds the benchmark never uses, on the env of
+        ``--eval-env-kwargs`` (by default the training env). On roads where every
+        model leaves the limits sometimes (the passive car lifts the tire on the
+        rough draws of ``road="mix"``) it is still the one that leaves them least.
+        A residual agent is also evaluated before its first update.
         """
 
         def __init__(self) -> None:
@@ -314,7 +313,7 @@ def make_callbacks(cfg: TrainConfig, run_dir: Path, progress: bool) -> list[Any]
             for row in read_evaluations(self.log_path):
                 self.best = min(self.best, selection_key(row))
             if cfg.eval_freq and self.num_timesteps == 0 and self.memory.residual is not None:
-                self.evaluate()  # a residual agent untrained is its base law (nearly): a candidate too
+                self.evaluate()  # untrained, a residual agent is its base law (zeroed action layer): a candidate too
 
         def _on_step(self) -> bool:
             if cfg.eval_freq and self.num_timesteps - self.last_eval >= cfg.eval_freq:
