@@ -183,17 +183,25 @@ class MemorySpec:
         )
 
 
-def base_law(spec: MemorySpec, env: Any) -> Any:
-    """The residual agent's base law built from ``env``'s nominal model (None if ``spec`` is not residual)."""
+def residual_class(spec: MemorySpec) -> Any:
+    """The controller class of a residual agent's base law (None if ``spec`` is not residual); unknown names raise."""
     if spec.residual is None:
         return None
     from baselines import CONTROLLERS
 
     if spec.residual not in CONTROLLERS:
-        raise ValueError(f"residual must be one of {sorted(CONTROLLERS)}, got {spec.residual!r}")
+        raise ValueError(f"residual must be null or one of {sorted(CONTROLLERS)}, got {spec.residual!r}")
+    return CONTROLLERS[spec.residual]
+
+
+def base_law(spec: MemorySpec, env: Any) -> Any:
+    """The residual agent's base law built from ``env``'s nominal model (None if ``spec`` is not residual)."""
+    cls = residual_class(spec)
+    if cls is None:
+        return None
     if env is None:
         raise ValueError(f"a residual agent needs the env to build its base law {spec.residual!r} from")
-    return CONTROLLERS[spec.residual].from_env(env)
+    return cls.from_env(env)
 
 
 def memory_space(obs_space: spaces.Box, spec: MemorySpec, kind: str = DEFAULT_FEATURES) -> spaces.Box:

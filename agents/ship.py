@@ -64,8 +64,8 @@ def ship(
 
     ``env_kwargs`` is the env of the recorded evaluation (None: the paper road).
     """
-    from susp_gym.cli.train import selection_key
     from susp_gym.evaluation import evaluate
+    from susp_gym.metrics import selection_key
 
     record = json.loads((run_dir / CONFIG_NAME).read_text())
     agent = load_agent(run_dir / model_file)  # weights and JSON only

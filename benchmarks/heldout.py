@@ -47,16 +47,15 @@ FAMILIES = ("lqr", "dlqr", "mpc")  # the classical families without preview with
 def envelope_rms(points: list[tuple[float, float]], rsd: float) -> tuple[float, str]:
     """RMS of the lower envelope of ``(peak_rsd, rms_acc)`` points at ``rsd``, and where it was read (``<``, ``>``).
 
-    Points in order of peak RSD, each kept only if it improves on every point to
-    its left, joined by straight lines. Every point counts, admissible or not: on
+    The envelope (:func:`susp_gym.fronts.lower_envelope`) joined by straight lines.
+    Every point counts, admissible or not: on
     ISO C at 20 m/s every classical member lifts the tire on some road seed (peak
     RTF >= 1), and the comparison is at equal travel; the tire is reported beside
     it. Outside the points' range the nearest end point is used.
     """
-    env: list[tuple[float, float]] = []
-    for x, y in sorted(points):
-        if not env or y < env[-1][1]:
-            env.append((x, y))
+    from susp_gym.fronts import lower_envelope
+
+    env = lower_envelope(points)
     if rsd < env[0][0]:
         return env[0][1], "<"
     if rsd > env[-1][0]:
@@ -75,6 +74,7 @@ def score_model(name: str, path: str, env_kwargs: dict[str, Any], episodes: int)
 
 
 def summary_of(res: Any) -> dict[str, Any]:
+    """The table row of an evaluation: means, the largest peaks over its episodes, the episodes that ended early."""
     s = res.summary
     return {
         "rms_acc": s["rms_acc"],

@@ -249,20 +249,27 @@ def add_gaps(fronts: Sequence[Front], oracle: Front | None) -> None:
             p.summary["gap"] = gap(p.rms, p.rsd, oracle) if oracle is not None else math.nan
 
 
-def rms_at(front: Front, peak_rsd: float) -> float:
-    """A family's RMS at ``peak_rsd``, interpolated on its admissible points (NaN outside their range).
+def lower_envelope(points: Sequence[tuple[float, float]]) -> list[tuple[float, float]]:
+    """``(peak_rsd, rms_acc)`` points in order of peak RSD, each kept only if it improves on every one to its left.
 
-    Points are taken in order of peak RSD, keeping only those that improve on every point to their left
-    (the family's lower envelope), so that a knob which costs comfort and travel at once does not bend it.
+    So a knob which costs comfort and travel at once does not bend a front.
     """
-    pts = sorted((p for p in front.points if p.admissible), key=lambda p: p.rsd)
-    env: list[FrontPoint] = []
-    for p in pts:
-        if not env or p.rms < env[-1].rms:
-            env.append(p)
-    if not env or not (env[0].rsd <= peak_rsd <= env[-1].rsd):
+    env: list[tuple[float, float]] = []
+    for rsd, rms in sorted(points):
+        if not env or rms < env[-1][1]:
+            env.append((rsd, rms))
+    return env
+
+
+def rms_at(front: Front, peak_rsd: float) -> float:
+    """A family's RMS at ``peak_rsd``, interpolated on the lower envelope of its admissible points.
+
+    NaN outside their range (:func:`lower_envelope`).
+    """
+    env = lower_envelope([(p.rsd, p.rms) for p in front.points if p.admissible])
+    if not env or not (env[0][0] <= peak_rsd <= env[-1][0]):
         return math.nan
-    return float(np.interp(peak_rsd, [p.rsd for p in env], [p.rms for p in env]))
+    return float(np.interp(peak_rsd, [x for x, _ in env], [y for _, y in env]))
 
 
 def format_fronts(fronts: Sequence[Front]) -> str:

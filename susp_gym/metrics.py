@@ -51,8 +51,10 @@ uncomfortable"); :func:`aggregate` gives the band of the mean ``wk_rms_acc``.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -195,6 +197,16 @@ def episode_metrics(traj: Trajectory) -> dict[str, float]:
 def within_limits(rows: Sequence[dict[str, float]]) -> bool:
     """No episode failed and every one kept ``|RSD| < 1`` and ``|RTF| < 1``: the admissibility rule of docs/RL.md."""
     return all(not r["failed"] and r["peak_rsd"] < 1 and r["peak_rtf"] < 1 for r in rows)
+
+
+def selection_key(row: dict[str, Any]) -> tuple[float, float]:
+    """What train.py's best model minimises: (selection episodes outside the limits, mean completed rms_acc).
+
+    ``row`` is a line of a run's ``evaluations.jsonl``. Rows from before ``outside_limits`` was recorded count 0
+    if all were within the limits, else infinity.
+    """
+    outside = row.get("outside_limits", 0 if row.get("within_limits") else math.inf)
+    return float(outside), float(row.get("rms_acc_completed", row["rms_acc"]))
 
 
 def aggregate(rows: list[dict[str, float]]) -> dict[str, float]:

@@ -583,7 +583,7 @@ def test_residual_agents_check_their_base_law_and_refuse_onnx(tmp_path) -> None:
 
     with pytest.raises(ValueError, match="residual_scale"):
         MemorySpec(residual="dlqr", residual_scale=0.0)
-    with pytest.raises(ValueError, match="residual must be one of"):
+    with pytest.raises(ValueError, match="residual must be null or one of"):
         base_law(MemorySpec(residual="nope"), gym.make("QuarterCarActive-v0"))
     with pytest.raises(ValueError, match="needs the env"):
         base_law(RESIDUAL, None)

@@ -445,7 +445,7 @@ def test_a_residual_agent_trains_on_its_base_law_is_evaluated_before_its_first_u
 
 
 def test_the_best_model_is_the_one_fewest_episodes_outside_the_limits_then_lowest_rms() -> None:
-    from susp_gym.cli.train import selection_key
+    from susp_gym.metrics import selection_key
 
     rows = [
         {"rms_acc": 0.9, "outside_limits": 2, "within_limits": False},

@@ -193,12 +193,9 @@ def config_from_args(args: argparse.Namespace, argv: list[str]) -> TrainConfig:
 
 def check_residual(hp: dict[str, Any]) -> None:
     """A residual agent's base law must be a classical controller name (``-p residual=dlqr``)."""
-    from agents.features import MemorySpec
-    from baselines import CONTROLLERS
+    from agents.features import MemorySpec, residual_class
 
-    spec = MemorySpec.from_json(hp)
-    if spec.residual is not None and spec.residual not in CONTROLLERS:
-        raise ValueError(f"residual must be null or one of {sorted(CONTROLLERS)}, got {spec.residual!r}")
+    residual_class(MemorySpec.from_json(hp))
 
 
 def check_env_kwargs(option: str, env_kwargs: dict[str, Any]) -> None:
@@ -285,7 +282,7 @@ def make_callbacks(cfg: TrainConfig, run_dir: Path, progress: bool) -> list[Any]
 
     from agents.agent import Agent
     from susp_gym.evaluation import run_episodes
-    from susp_gym.metrics import aggregate, episode_metrics, within_limits
+    from susp_gym.metrics import aggregate, episode_metrics, selection_key, within_limits
 
     class EvalMetricsCallback(BaseCallback):
         """Every ``eval_freq`` env steps: score the deterministic policy on held-out seeds of the selection env.
@@ -399,15 +396,6 @@ def make_callbacks(cfg: TrainConfig, run_dir: Path, progress: bool) -> list[Any]
     if progress:
         callbacks.append(TqdmCallback())
     return callbacks
-
-
-def selection_key(row: dict[str, Any]) -> tuple[float, float]:
-    """What the best model minimises: (selection episodes outside the limits, mean rms_acc of the completed ones).
-
-    Rows from before ``outside_limits`` was recorded count 0 if all were within the limits, else infinity.
-    """
-    outside = row.get("outside_limits", 0 if row.get("within_limits") else math.inf)
-    return float(outside), float(row.get("rms_acc_completed", row["rms_acc"]))
 
 
 def atomic_write_text(path: Path, text: str) -> None:
