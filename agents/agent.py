@@ -93,7 +93,7 @@ class Agent:
 
     def transform(self, observation: np.ndarray) -> np.ndarray:
         """Raw observation(s) to what the network sees: features, then normalisation if any (stateless agents)."""
-        return self.normalize(features(observation, self.feature_set))
+        return self.normalize(features(observation, self.feature_set, self.memory.preview))
 
     def normalize(self, f: np.ndarray) -> np.ndarray:
         """The network's input(s) normalised by VecNormalize's statistics, if the run used them."""
@@ -111,7 +111,9 @@ class Agent:
         episode_start: np.ndarray | None = None,
         deterministic: bool = True,
     ) -> tuple[np.ndarray, Any]:
-        """stable-baselines3's ``predict`` on raw observations, shape (4,) or (n, 4); actions in [-1, 1].
+        """stable-baselines3's ``predict`` on raw observations, shape (4 + P,) or (n, 4 + P); actions in [-1, 1].
+
+        ``P`` is the road preview the agent was trained with (``memory.preview``, 0 without).
 
         For a stateful agent the returned state is its :class:`~agents.features.AgentMemory`
         (see the module docstring) and the action is the applied (filtered) one.
@@ -126,7 +128,7 @@ class Agent:
                 f"{self.name} is a residual agent on {self.memory.residual!r}: bind it to the env it drives "
                 "with agent.with_env(env) or load_agent(name, env)"
             )
-        f = features(observation, self.feature_set)
+        f = features(observation, self.feature_set, self.memory.preview)
         single = f.ndim == 1
         f = f.reshape(-1, f.shape[-1])
         memory = start_memory(self.memory, f.shape[0], f.shape[1], state, episode_start, self.base)

@@ -4,7 +4,8 @@
     python -m agents.export runs/<run>/best_model.zip --onnx best.onnx
     python evaluate.py --policy sac.onnx
 
-The graph takes raw ``QuarterCarActive-v0`` observations, shape (n, 4), and
+The graph takes raw ``QuarterCarActive-v0`` observations, shape (n, 4), or
+(n, 4 + P) for an agent trained with a P-sample road preview, and
 returns actions in [-1, 1], shape (n, 1): the feature map, the normalisation
 statistics (if any), the network and the clipping of :class:`agents.agent.Agent`
 are all inside it, so the file alone is the policy. Exporting needs ``onnx``
@@ -17,7 +18,8 @@ exported recurrent network's is: inputs ``observation`` (n, 4), ``history``
 (n, 1), the last applied action (zeros at an episode's start); outputs
 ``action`` (n, 1), the applied (filtered) action, which is the next
 ``previous_action``, and ``next_history``. The spec is in the file's metadata
-(``susp_gym_memory``); :class:`OnnxAgent` carries the state through SB3's
+(``susp_gym_memory``, also written for a stateless agent with a preview);
+:class:`OnnxAgent` carries the state through SB3's
 ``state`` argument exactly as :class:`agents.agent.Agent` does.
 """
 
@@ -50,11 +52,11 @@ class _PolicyGraph:
     def module(agent: Any) -> Any:
         import torch
 
-        from agents.features import feature_matrix
-
         policy = getattr(agent.model, "policy", agent.model)
+        spec = getattr(agent, "memory", None)
+        preview = 0 if spec is None else spec.preview
         # Features and normalisation in float64, as Agent.transform computes them (float32 drifts on large inputs).
-        matrix = torch.as_tensor(feature_matrix(agent.feature_set).T, dtype=torch.float64)
+        matrix = torch.as_tensor(feature_matrix(agent.feature_set, preview).T, dtype=torch.float64)
         if agent.obs_rms is not None:
             mean = torch.as_tensor(agent.obs_rms.mean, dtype=torch.float64)
             scale = torch.as_tensor(1.0 / np.sqrt(agent.obs_rms.var + agent.epsilon), dtype=torch.float64)
@@ -63,7 +65,6 @@ class _PolicyGraph:
         low = torch.as_tensor(policy.action_space.low, dtype=torch.float32)
         high = torch.as_tensor(policy.action_space.high, dtype=torch.float32)
         clip_obs = agent.clip_obs
-        spec = getattr(agent, "memory", None)
 
         def act(f: torch.Tensor) -> torch.Tensor:
             f = f.to(torch.float64)
@@ -122,14 +123,12 @@ def export_onnx(agent: Any, out: Path) -> Path:
         )
     module = _PolicyGraph.module(agent)
     stateful = spec is not None and spec.stateful
-    example: tuple[Any, ...] = (torch.zeros((2, 4), dtype=torch.float32),)
+    preview = 0 if spec is None else spec.preview
+    example: tuple[Any, ...] = (torch.zeros((2, 4 + preview), dtype=torch.float32),)
     inputs, outputs = [INPUT_NAME], [OUTPUT_NAME]
     if stateful:
-        from agents.features import feature_matrix
-
-        n_features = feature_matrix(agent.feature_set).shape[0]
         example += (
-            torch.zeros((2, spec.history, n_features), dtype=torch.float32),
+            torch.zeros((2, spec.history, spec.n_features(agent.feature_set)), dtype=torch.float32),
             torch.zeros((2, 1), dtype=torch.float32),
         )
         inputs += [HISTORY_NAME, PREVIOUS_NAME]
@@ -150,9 +149,7 @@ def export_onnx(agent: Any, out: Path) -> Path:
             dynamic_axes={name: {0: "batch"} for name in (*inputs, *outputs)},
             dynamo=False,
         )
-    if stateful:
-        import json
-
+    if stateful or preview:
         import onnx
 
         model = onnx.load(str(tmp))
@@ -181,13 +178,16 @@ class OnnxAgent:
         inputs = self.session.get_inputs()
         meta = self.session.get_modelmeta().custom_metadata_map
         self.memory: MemorySpec | None = None
+        self.width = 4  # observation columns: the estimate, then the road preview's samples
         if MEMORY_KEY in meta:
             try:
                 data = json.loads(meta[MEMORY_KEY])
                 self.memory = MemorySpec.from_json(data)
-                self.n_features = feature_matrix(str(data.get("features", DEFAULT_FEATURES))).shape[0]
+                self.n_features = self.memory.n_features(str(data.get("features", DEFAULT_FEATURES)))
             except (ValueError, TypeError) as exc:
                 raise ValueError(f"{path}: metadata {MEMORY_KEY} is not an agent memory spec ({exc})") from exc
+            self.width += self.memory.preview
+        if self.memory is not None and self.memory.stateful:
             names = {i.name for i in inputs}
             if not {INPUT_NAME, HISTORY_NAME} <= names or not names <= {INPUT_NAME, HISTORY_NAME, PREVIOUS_NAME}:
                 raise ValueError(
@@ -196,8 +196,8 @@ class OnnxAgent:
                 )
             self.input_names = names
             self.input_name = INPUT_NAME
-        elif len(inputs) != 1 or inputs[0].shape[-1] != 4:
-            raise ValueError(f"{path}: expected one input of shape (n, 4), got {[i.shape for i in inputs]}")
+        elif len(inputs) != 1 or inputs[0].shape[-1] != self.width:
+            raise ValueError(f"{path}: expected one input of shape (n, {self.width}), got {[i.shape for i in inputs]}")
         else:
             self.input_name = inputs[0].name
         self.name = name or Path(path).stem
@@ -209,13 +209,17 @@ class OnnxAgent:
         episode_start: np.ndarray | None = None,
         deterministic: bool = True,
     ) -> tuple[np.ndarray, Any]:
-        """stable-baselines3's ``predict`` on raw observations, shape (4,) or (n, 4); actions in [-1, 1]."""
+        """stable-baselines3's ``predict`` on raw observations, shape (W,) or (n, W); actions in [-1, 1].
+
+        ``W = 4``, plus the road-preview samples the agent was trained with.
+        """
         obs = np.asarray(observation, dtype=np.float32)
-        if obs.shape[-1:] != (4,) or obs.ndim not in (1, 2):
-            raise ValueError(f"observation must have shape (4,) or (n, 4), got {obs.shape}")
-        if self.memory is not None:
+        w = self.width
+        if obs.shape[-1:] != (w,) or obs.ndim not in (1, 2):
+            raise ValueError(f"observation must have shape ({w},) or (n, {w}), got {obs.shape}")
+        if self.memory is not None and self.memory.stateful:
             return self._predict_with_memory(obs, state, episode_start)
-        action = self.session.run(None, {self.input_name: obs.reshape(-1, 4)})[0]
+        action = self.session.run(None, {self.input_name: obs.reshape(-1, w)})[0]
         action = np.clip(action, -1.0, 1.0)
         return (action[0] if obs.ndim == 1 else action), state
 
@@ -227,7 +231,7 @@ class OnnxAgent:
         """The graph's explicit state carried in an :class:`AgentMemory`, as :meth:`Agent.predict` carries it."""
         from agents.agent import start_memory
 
-        o = obs.reshape(-1, 4)
+        o = obs.reshape(-1, self.width)
         memory = start_memory(self.memory, o.shape[0], self.n_features, state, episode_start)
         feeds = {INPUT_NAME: o, HISTORY_NAME: memory.history}
         if PREVIOUS_NAME in self.input_names:  # the exporter drops it when the graph does not use it

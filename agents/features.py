@@ -46,6 +46,13 @@ then the filter if any. The network's raw action spans ``+-s`` of full force
 around the base law's (residual policy learning: Silver et al. 2018,
 arXiv:1812.06298; Johannink et al. 2019, ICRA). The base law's own memory is
 kept in the same :class:`AgentMemory`, so training and acting cannot disagree.
+
+With the env's road preview on (``preview_seconds``), each observation ends
+with ``P = preview_seconds / dt`` samples ``p_j = z_r(t + j dt) - z_r(t)``. The
+agent's ``MemorySpec.preview`` is ``P`` (train.py takes it from the env) and its
+feature vector is ``[f, p_1 / 0.1 m, ..., p_P / 0.1 m]``: still one fixed linear
+map of the observation (:func:`feature_matrix`), stacked by ``history`` like the
+rest. An agent runs only on envs that give the preview it was trained with.
 """
 
 from __future__ import annotations
@@ -70,26 +77,55 @@ FEATURE_SETS: dict[str, np.ndarray] = {
     "relative": np.stack([_Z_S_DOT, _RSD, _REL_VEL]),
 }
 DEFAULT_FEATURES = "full"
+# The road preview's scale, m: the paper road's bump and pothole height (0.1 m, eq. 25), so that a
+# preview sample p_j = z_r(t + j dt) - z_r(t) across the paper road's events is of order 1.
+PREVIEW_SCALE = 0.1
 
 
-def feature_matrix(kind: str = DEFAULT_FEATURES) -> np.ndarray:
-    """The matrix of a feature set; an unknown name raises ``ValueError``."""
+def feature_matrix(kind: str = DEFAULT_FEATURES, preview: int = 0) -> np.ndarray:
+    """The matrix of a feature set, for observations with ``preview`` road-preview samples after the estimate.
+
+    The preview's rows are ``p_j / PREVIEW_SCALE``, the block beside the
+    estimate's map. An unknown name raises ``ValueError``.
+    """
     if kind not in FEATURE_SETS:
         raise ValueError(f"features must be one of {list(FEATURE_SETS)}, got {kind!r}")
-    return FEATURE_SETS[kind]
+    m = FEATURE_SETS[kind]
+    if preview == 0:
+        return m
+    out = np.zeros((m.shape[0] + preview, 4 + preview))
+    out[: m.shape[0], :4] = m
+    out[m.shape[0] :, 4:] = np.eye(preview) / PREVIEW_SCALE
+    return out
 
 
-def features(obs: np.ndarray, kind: str = DEFAULT_FEATURES) -> np.ndarray:
-    """Map env observations, shape (4,) or (n, 4), to agent features, shape (k,) or (n, k), float32."""
+def features(obs: np.ndarray, kind: str = DEFAULT_FEATURES, preview: int = 0) -> np.ndarray:
+    """Map env observations, shape (4 + preview,) or (n, 4 + preview), to agent features, float32."""
     o = np.asarray(obs, dtype=np.float64)
-    if o.shape[-1] != 4 or o.ndim not in (1, 2):
-        raise ValueError(f"observation must have shape (4,) or (n, 4), got {o.shape}")
-    return (o @ feature_matrix(kind).T).astype(np.float32)
+    width = 4 + preview
+    if o.shape[-1] != width or o.ndim not in (1, 2):
+        why = ""
+        if preview or o.shape[-1] > 4:  # an env and an agent that disagree on the road preview
+            why = (
+                f" (the 4-state estimate, then the {preview} road-preview samples the agent was trained with: "
+                "the env's preview_seconds / dt must match)"
+            )
+        raise ValueError(f"observation must have shape ({width},) or (n, {width}){why}, got {o.shape}")
+    return (o @ feature_matrix(kind, preview).T).astype(np.float32)
+
+
+def observation_preview(obs_space: spaces.Box) -> int:
+    """Road-preview samples in each observation of ``obs_space``: its width beyond the 4-state estimate."""
+    width = int(obs_space.shape[-1])
+    if width < 4:
+        raise ValueError(f"the observation must start with the 4-state estimate, got width {width}")
+    return width - 4
 
 
 def feature_space(obs_space: spaces.Box, kind: str = DEFAULT_FEATURES) -> spaces.Box:
-    """Box of the features: bounds mapped from the env's observation bounds."""
-    bound = np.abs(feature_matrix(kind)) @ np.asarray(obs_space.high, dtype=np.float64)
+    """Box of the features: bounds mapped from the env's observation bounds (a preview's samples included)."""
+    m = feature_matrix(kind, observation_preview(obs_space))
+    bound = np.abs(m) @ np.asarray(obs_space.high, dtype=np.float64)
     return spaces.Box(-bound.astype(np.float32), bound.astype(np.float32), dtype=np.float32)
 
 
@@ -108,6 +144,8 @@ class MemorySpec:
         dt: Control period the filter is discretised at, s (the training env's ``dt``).
         residual: Name of the classical law the network's action is added to (None: the network acts alone).
         residual_scale: Fraction of full force the network's action in [-1, 1] spans around the base law's.
+        preview: Road-preview samples after the estimate in each observation (the env's ``preview_steps``;
+            0: none). The network sees them as ``p_j / PREVIEW_SCALE`` after the estimate's features.
     """
 
     history: int = 1
@@ -116,6 +154,7 @@ class MemorySpec:
     dt: float = DEFAULT_DT
     residual: str | None = None
     residual_scale: float = 0.25
+    preview: int = 0
 
     def __post_init__(self) -> None:
         if isinstance(self.history, bool) or not isinstance(self.history, (int, np.integer)) or self.history < 1:
@@ -140,6 +179,10 @@ class MemorySpec:
         if not number or not 0 < scale <= 2:
             raise ValueError(f"residual_scale must be a number in (0, 2] (a fraction of full force), got {scale!r}")
         object.__setattr__(self, "residual_scale", float(scale))
+        p = self.preview
+        if isinstance(p, bool) or not isinstance(p, (int, np.integer)) or p < 0:
+            raise ValueError(f"preview must be an integer >= 0 (road-preview samples), got {p!r}")
+        object.__setattr__(self, "preview", int(p))
 
     @property
     def stateful(self) -> bool:
@@ -156,19 +199,24 @@ class MemorySpec:
 
     def n_inputs(self, kind: str = DEFAULT_FEATURES) -> int:
         """Length of the vector the network sees."""
-        return self.history * feature_matrix(kind).shape[0] + int(self.previous_action)
+        return self.history * self.n_features(kind) + int(self.previous_action)
+
+    def n_features(self, kind: str = DEFAULT_FEATURES) -> int:
+        """Length of one feature vector: the estimate's features, then the preview's samples."""
+        return feature_matrix(kind).shape[0] + self.preview
 
     def to_json(self) -> dict[str, Any]:
         """The spec as a JSON-ready dict (what policy files and ``config.json`` record)."""
         return asdict(self)
 
     @classmethod
-    def from_json(cls, data: Any, dt: float | None = None) -> MemorySpec:
+    def from_json(cls, data: Any, dt: float | None = None, preview: int | None = None) -> MemorySpec:
         """From :meth:`to_json`'s dict or a config's hyperparameters (other keys ignored; missing: defaults).
 
         Args:
             data: A dict, or None for the defaults.
             dt: The control period, if ``data`` does not say it (a config's hyperparameters do not).
+            preview: The env's road-preview samples, if ``data`` does not say them (likewise).
         """
         data = data or {}
         if not isinstance(data, dict):
@@ -180,6 +228,7 @@ class MemorySpec:
             dt=data.get("dt", DEFAULT_DT if dt is None else dt),
             residual=data.get("residual"),
             residual_scale=data.get("residual_scale", 0.25),
+            preview=data.get("preview", 0 if preview is None else preview),
         )
 
 

@@ -7,7 +7,15 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
-from agents.features import DEFAULT_FEATURES, AgentMemory, MemorySpec, feature_space, features, memory_space
+from agents.features import (
+    DEFAULT_FEATURES,
+    AgentMemory,
+    MemorySpec,
+    feature_space,
+    features,
+    memory_space,
+    observation_preview,
+)
 
 
 class FeatureVecEnv(VecEnvWrapper):
@@ -39,6 +47,11 @@ class FeatureVecEnv(VecEnvWrapper):
         base: Any = None,
     ) -> None:
         spec = memory or MemorySpec()
+        if observation_preview(venv.observation_space) != spec.preview:
+            raise ValueError(
+                f"the env gives {observation_preview(venv.observation_space)} road-preview samples per "
+                f"observation, the agent's memory spec says {spec.preview} (MemorySpec.preview)"
+            )
         space = memory_space(venv.observation_space, spec, kind) if spec.stateful else None
         super().__init__(venv, observation_space=space or feature_space(venv.observation_space, kind))
         self.kind = kind
@@ -55,11 +68,14 @@ class FeatureVecEnv(VecEnvWrapper):
 
     def reset(self) -> np.ndarray:
         self._obs = self.venv.reset()
-        f = features(self._obs, self.kind)
+        f = self._features(self._obs)
         if not self._stateful:
             return f
         self.memory.reset()
         return self._inputs(f)
+
+    def _features(self, obs: np.ndarray) -> np.ndarray:
+        return features(obs, self.kind, self.spec.preview)
 
     def _inputs(self, f: np.ndarray) -> np.ndarray:
         return self.memory.observe(f) if self.spec.stateful else f
@@ -80,15 +96,15 @@ class FeatureVecEnv(VecEnvWrapper):
             for info in infos:
                 # SB3 bootstraps truncated episodes from this observation: map it too.
                 if "terminal_observation" in info:
-                    info["terminal_observation"] = features(info["terminal_observation"], self.kind)
-            return features(obs, self.kind), rewards, dones, infos
+                    info["terminal_observation"] = self._features(info["terminal_observation"])
+            return self._features(obs), rewards, dones, infos
         if self.force_rate_penalty > 0:
             rewards = (rewards - self.force_rate_penalty * self._rate * self._rate).astype(rewards.dtype)
         for i, info in enumerate(infos):
             if "terminal_observation" in info:
-                f = features(info["terminal_observation"], self.kind)
+                f = self._features(info["terminal_observation"])
                 info["terminal_observation"] = self.memory.peek(f, i) if self.spec.stateful else f
         done = np.asarray(dones, dtype=bool)
         if done.any():  # obs[done] already starts the next episode
             self.memory.reset(done)
-        return self._inputs(features(obs, self.kind)), rewards, dones, infos
+        return self._inputs(self._features(obs)), rewards, dones, infos

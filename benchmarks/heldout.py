@@ -3,6 +3,7 @@
     python benchmarks/heldout.py runs/a/best_model.zip runs/b/best_model.zip ...   # one model per training seed
     python benchmarks/heldout.py --sweep sweeps/res-ppo                            # every trial of a sweep
     python benchmarks/heldout.py sac ppo --episodes 20 --out heldout.json          # shipped agents by name
+    python benchmarks/heldout.py --sweep sweeps/ppo-preview --preview-seconds 0.5  # agents that see the road ahead
 
 Scoring, as in docs/RL.md's held-out protocol (no training or selection seed is
 used here):
@@ -18,7 +19,11 @@ model's own mean peak RSD: the lower envelope of all their points, interpolated
 (:func:`envelope_rms`). Outside the
 fronts' range of peak RSD the nearest end point is used, and the table says so:
 left of it the ratio is an upper bound (the front only rises to the left),
-right of it a lower bound. Over the models (one per training seed) it prints
+right of it a lower bound. With ``--preview-seconds S`` every road gives the
+S-second road preview (``preview_seconds``), which agents trained with it
+need; the fronts stay those without preview (the classical laws ignore it), and
+``mpc-preview`` with the same preview is scored beside them as the classical
+law that uses it. Over the models (one per training seed) it prints
 the IQM of each figure with a 95 % bootstrap CI (rliable) and the worst model
 (over the ``--sweep`` trials when a sweep is given, the others being reference
 rows).
@@ -108,9 +113,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sweep", type=Path, default=None, help="a sweep directory: every trial's best model")
     parser.add_argument("--episodes", type=int, default=20, help="scoring seeds per road (0 .. N-1)")
     parser.add_argument("--out", type=Path, default=None, help="write the figures as JSON here")
+    parser.add_argument(
+        "--preview-seconds", type=float, default=0.0, help="the road preview every road gives, s (default 0: none)"
+    )
     args = parser.parse_args(argv)
     if args.episodes < 5:
         parser.error(f"--episodes must be >= 5, got {args.episodes}")
+    if not 0 <= args.preview_seconds <= 2:
+        parser.error(f"--preview-seconds must be in [0, 2] s, got {args.preview_seconds:g}")
+    preview = {"preview_seconds": args.preview_seconds} if args.preview_seconds > 0 else {}
 
     import susp_gym  # noqa: F401  (registers the env)
     from agents.sweep_stats import interval_estimates
@@ -120,8 +131,9 @@ def main(argv: list[str] | None = None) -> int:
 
     models, sweep_models = models_of(args)
     t0 = time.perf_counter()
-    out: dict[str, Any] = {"episodes": args.episodes, "roads": {}}
-    for road, env_kwargs in ROADS.items():
+    out: dict[str, Any] = {"episodes": args.episodes, "preview_seconds": args.preview_seconds, "roads": {}}
+    for road, road_kwargs in ROADS.items():
+        env_kwargs = {**road_kwargs, **preview}
         passive = summary_of(evaluate("passive", CONTROLLERS["passive"].from_env, env_kwargs, args.episodes, 0))
         fronts = [family_front(f, CONTROLLERS[f], env_kwargs, episodes=args.episodes) for f in FAMILIES]
         defaults = {f: summary_of(evaluate(f, CONTROLLERS[f].from_env, env_kwargs, args.episodes, 0)) for f in FAMILIES}
@@ -129,6 +141,12 @@ def main(argv: list[str] | None = None) -> int:
         # between their knob values and below the line joining them).
         points = [(q.rsd, q.rms) for f in fronts for q in f.points]
         points += [(d["peak_rsd"], d["rms_acc"]) for d in defaults.values()]
+        # The classical law that uses the preview: a reference row, not a point of the fronts without preview.
+        reference = {}
+        if preview:
+            reference["mpc-preview"] = summary_of(
+                evaluate("mpc-preview", CONTROLLERS["mpc-preview"].from_env, env_kwargs, args.episodes, 0)
+            )
         rows = {}
         for label, path in models.items():
             row = score_model(label, path, env_kwargs, args.episodes)
@@ -147,6 +165,7 @@ def main(argv: list[str] | None = None) -> int:
             "env_kwargs": env_kwargs,
             "passive": passive,
             "classical": defaults,
+            "with_preview": reference,
             "fronts": {f.name: [{"label": q.label, **q.summary} for q in f.points] for f in fronts},
             "models": rows,
             "over_models": stats,
@@ -157,7 +176,7 @@ def main(argv: list[str] | None = None) -> int:
             "| force rate kN/s | failures |"
         )
         print("|---|---|---|---|---|---|---|---|---|")
-        for label, r in [("passive", passive), *defaults.items(), *rows.items()]:
+        for label, r in [("passive", passive), *defaults.items(), *reference.items(), *rows.items()]:
             vp = "-" if label == "passive" else f"{r['rms_acc'] / passive['rms_acc'] - 1:+.1%}"
             vf = f"{r['vs_front']:.3f}{r['front_side']}" if "vs_front" in r else "-"
             print(

@@ -610,3 +610,78 @@ def test_residual_agents_check_their_base_law_and_refuse_onnx(tmp_path) -> None:
     with pytest.raises(SystemExit) as exit_info:  # the command line: one line on stderr, no traceback
         export_main([str(tmp_path / "res.zip"), "--onnx", str(tmp_path / "res.onnx")])
     assert exit_info.value.code == 2 and not (tmp_path / "res.onnx").exists()
+
+
+PREVIEW_ROAD = {"episode_seconds": 1.0, "preview_seconds": 0.05}  # 5 samples of the road ahead, 2 mm noise
+
+
+def test_preview_features_append_the_scaled_road_ahead_and_refuse_a_mismatch() -> None:
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from agents.features import PREVIEW_SCALE, feature_matrix
+
+    env = gym.make("QuarterCarActive-v0", **{**PREVIEW_ROAD, "episode_seconds": 4.0})
+    obs, _ = env.reset(seed=0)
+    for _ in range(380):  # to 3.8 s: the paper road's bump (from 3.5 s) is under the preview
+        obs, *_ = env.step(np.zeros(1, dtype=np.float32))
+    assert obs.shape == (9,) and np.ptp(obs[4:]) > 1e-3  # the road ahead rises
+    f = features(obs, preview=5)
+    np.testing.assert_allclose(f, np.concatenate([features(obs[:4]), obs[4:] / PREVIEW_SCALE]), rtol=1e-6)
+    assert feature_matrix("full", 5).shape == (9, 9) and MemorySpec(preview=5).n_inputs() == 9
+    assert MemorySpec(preview=5, history=2, previous_action=True).n_inputs("relative") == 2 * 8 + 1
+    space = feature_space(env.observation_space)
+    corners = np.array([env.observation_space.high, env.observation_space.low])
+    assert space.shape == (9,) and all(space.contains(features(c, preview=5)) for c in corners)
+    with pytest.raises(ValueError, match="preview_seconds / dt must match"):
+        features(obs)  # an agent without preview on an env with one
+    with pytest.raises(ValueError, match="preview_seconds / dt must match"):
+        features(obs[:4], preview=5)
+    with pytest.raises(ValueError, match="the agent's memory spec says 0"):
+        FeatureVecEnv(DummyVecEnv([lambda: gym.make("QuarterCarActive-v0", **PREVIEW_ROAD)]))
+    with pytest.raises(ValueError, match="preview must be an integer >= 0"):
+        MemorySpec(preview=-1)
+
+
+@pytest.mark.parametrize(
+    "spec",
+    [MemorySpec(preview=5), MemorySpec(preview=5, history=2, previous_action=True, action_filter_hz=8.0)],
+    ids=["stateless", "memory"],
+)
+def test_a_preview_agent_drives_the_same_forces_in_training_evaluation_its_file_and_onnx(spec, tmp_path) -> None:
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from agents.export import export_onnx
+    from agents.ship import write_agent_file
+    from susp_gym.evaluation import rollout
+
+    def make():
+        return gym.make("QuarterCarActive-v0", **PREVIEW_ROAD)
+
+    venv = FeatureVecEnv(make_vec_env(make, 1, seed=0), memory=spec)
+    model = _sac_on(venv, seed=5)
+    venv.seed(0)  # SB3 reseeds the env with the model's seed: back to the rollout's, the noise and preview's too
+    x, forces = venv.reset(), []
+    for _ in range(100):
+        raw, _ = model.predict(x, deterministic=True)
+        x, _, _, infos = venv.step(raw)
+        forces.append(infos[0]["force"])
+    agent = Agent(model, memory=spec, name="preview")
+    traj = rollout(make(), agent, seed=0)
+    assert np.ptp(traj.force) > 1
+    np.testing.assert_allclose(forces, traj.force, rtol=0, atol=1e-9)
+    # The network sees the preview: the same estimate with another road ahead gets another action.
+    o = np.zeros(9, dtype=np.float32)
+    ahead = o.copy()
+    ahead[4:] = 0.05
+    assert abs(agent.predict(ahead)[0][0] - agent.predict(o)[0][0]) > 1e-4
+    write_agent_file(agent, tmp_path / "p.zip", "sac", {"policy_kwargs": {"net_arch": [16, 16]}}, "preview")
+    again = load_agent(tmp_path / "p.zip")
+    assert again.memory == spec
+    np.testing.assert_array_equal(rollout(make(), again, seed=0).force, traj.force)
+    export_onnx(again, tmp_path / "p.onnx")
+    onnx_agent = load_agent(tmp_path / "p.onnx")
+    np.testing.assert_allclose(rollout(make(), onnx_agent, seed=0).force, traj.force, rtol=0, atol=0.01)
+    with pytest.raises(ValueError, match=r"shape \(9,\)"):
+        onnx_agent.predict(np.zeros(4, dtype=np.float32))
+    with pytest.raises(ValueError, match="preview_seconds / dt must match"):
+        rollout(gym.make("QuarterCarActive-v0", episode_seconds=1.0), again, seed=0)

@@ -444,6 +444,31 @@ def test_a_residual_agent_trains_on_its_base_law_is_evaluated_before_its_first_u
         train.config_from_args(train.build_parser().parse_args(["-p", "residual=nope"]), [])
 
 
+def test_an_agent_trained_with_the_road_preview_sees_it_and_is_selected_on_an_env_with_it(
+    tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    from agents import load_agent
+    from agents.features import MemorySpec
+    from susp_gym.cli import train
+    from susp_gym.evaluation import evaluate
+
+    env_kwargs = {"episode_seconds": 0.5, "preview_seconds": 0.1}
+    run = tmp_path / "run"
+    args = ["--algo", "ppo", "--total-timesteps", "128", "--out", str(run), "--no-progress", "--eval-freq", "128"]
+    args += ["--eval-episodes", "1", *SHORT["ppo"], "-p", "residual=dlqr", "--env-kwargs", json.dumps(env_kwargs)]
+    proc = main_in_process(args, capsys)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    record = json.loads((run / "config.json").read_text())
+    assert MemorySpec.from_json(record["memory"]) == MemorySpec(residual="dlqr", preview=10)
+    agent = load_agent(run / "best_model.zip")
+    assert agent.model.observation_space.shape == (14,)  # 4 state features and 10 preview samples
+    res = evaluate("preview", agent.with_env, env_kwargs=env_kwargs, episodes=1)
+    assert res.summary["steps"] == 50
+    with pytest.raises(ValueError, match="the selection env gives 0 road-preview samples"):
+        argv = ["--env-kwargs", json.dumps(env_kwargs), "--eval-env-kwargs", '{"episode_seconds": 0.5}']
+        train.config_from_args(train.build_parser().parse_args(argv), argv)
+
+
 def test_the_best_model_is_the_one_fewest_episodes_outside_the_limits_then_lowest_rms() -> None:
     from susp_gym.metrics import selection_key
 

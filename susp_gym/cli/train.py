@@ -157,6 +157,7 @@ def config_from_args(args: argparse.Namespace, argv: list[str]) -> TrainConfig:
         hp["n_envs"] = args.n_envs
     check_hyperparams(args.algo, hp)
     check_residual(hp)
+    check_same_preview(env_kwargs, eval_env_kwargs)
     total = 100_000 if args.total_timesteps is None else args.total_timesteps
     for name, value, low in (
         ("--total-timesteps", total, 1),
@@ -198,6 +199,19 @@ def check_residual(hp: dict[str, Any]) -> None:
     residual_class(MemorySpec.from_json(hp))
 
 
+def check_same_preview(env_kwargs: dict[str, Any], eval_env_kwargs: dict[str, Any]) -> None:
+    """The selection env must give the agent the road preview it trains with (the same number of samples)."""
+    from susp_gym.envs.config import EnvConfig
+
+    train, select = (EnvConfig.from_kwargs(dict(kw)).preview_steps for kw in (env_kwargs, eval_env_kwargs))
+    if train != select:
+        raise ValueError(
+            f"--eval-env-kwargs: the selection env gives {select} road-preview samples per observation, the "
+            f"training env {train}; an agent sees the preview it trains with, so give both the same "
+            "preview_seconds (and dt)"
+        )
+
+
 def check_env_kwargs(option: str, env_kwargs: dict[str, Any]) -> None:
     """The env's own checks of ``gym.make`` kwargs, as one ``ValueError`` naming ``option``."""
     from susp_gym.envs.config import EnvConfig
@@ -209,11 +223,12 @@ def check_env_kwargs(option: str, env_kwargs: dict[str, Any]) -> None:
 
 
 def memory_spec(cfg: TrainConfig) -> Any:
-    """The agent's memory (:class:`agents.features.MemorySpec`) from the hyperparameters and the env's ``dt``."""
+    """The agent's memory (:class:`agents.features.MemorySpec`): the hyperparameters, the env's ``dt`` and preview."""
     from agents.features import MemorySpec
     from susp_gym.envs.config import EnvConfig
 
-    return MemorySpec.from_json(cfg.hyperparams, dt=EnvConfig.from_kwargs(dict(cfg.env_kwargs)).dt)
+    env = EnvConfig.from_kwargs(dict(cfg.env_kwargs))
+    return MemorySpec.from_json(cfg.hyperparams, dt=env.dt, preview=env.preview_steps)
 
 
 def selection_env_kwargs(cfg: TrainConfig) -> dict[str, Any]:
