@@ -87,7 +87,7 @@ def ship(
     evaluation["env_kwargs"] = score_kwargs
     evaluation["seeds"] = f"0..{episodes - 1}"
     best_at = None
-    if model_file == "best_model.zip" and evals:  # train.py's rule: fewest episodes outside the limits, then rms
+    if model_file == "best_model.zip" and evals:  # train.py's rule (selection_key)
         best_at = min(evals, key=selection_key)["timesteps"]
     out = {
         "name": name,

@@ -199,14 +199,17 @@ def within_limits(rows: Sequence[dict[str, float]]) -> bool:
     return all(not r["failed"] and r["peak_rsd"] < 1 and r["peak_rtf"] < 1 for r in rows)
 
 
-def selection_key(row: dict[str, Any]) -> tuple[float, float]:
-    """What train.py's best model minimises: (selection episodes outside the limits, mean completed rms_acc).
+def selection_key(row: dict[str, Any]) -> tuple[float, float, float]:
+    """What train.py's best model minimises, in order: the share of selection episodes that ended early, the
+    episodes outside the limits, and the mean rms_acc over the episodes that ran to the end.
 
-    ``row`` is a line of a run's ``evaluations.jsonl``. Rows from before ``outside_limits`` was recorded count 0
-    if all were within the limits, else infinity.
+    Ending early comes first: it is the worst outcome, and a mean over completed episodes compares like with
+    like only between models that completed as many (a model that saves a rough episode from ending early
+    adds it to its mean). ``row`` is a line of a run's ``evaluations.jsonl``. Rows from before
+    ``outside_limits`` was recorded count 0 if all were within the limits, else infinity.
     """
     outside = row.get("outside_limits", 0 if row.get("within_limits") else math.inf)
-    return float(outside), float(row.get("rms_acc_completed", row["rms_acc"]))
+    return float(row.get("failure_rate", 0.0)), float(outside), float(row.get("rms_acc_completed", row["rms_acc"]))
 
 
 def aggregate(rows: list[dict[str, float]]) -> dict[str, float]:

@@ -469,7 +469,7 @@ def test_an_agent_trained_with_the_road_preview_sees_it_and_is_selected_on_an_en
         train.config_from_args(train.build_parser().parse_args(argv), argv)
 
 
-def test_the_best_model_is_the_one_fewest_episodes_outside_the_limits_then_lowest_rms() -> None:
+def test_the_best_model_ends_fewest_episodes_early_then_leaves_the_limits_least_then_has_the_lowest_rms() -> None:
     from susp_gym.metrics import selection_key
 
     rows = [
@@ -482,4 +482,8 @@ def test_the_best_model_is_the_one_fewest_episodes_outside_the_limits_then_lowes
     # A diverged episode's figures do not decide between models with as many episodes outside the limits.
     diverged = {"rms_acc": 4e4, "rms_acc_completed": 0.8, "outside_limits": 1}
     assert min([*rows, diverged], key=selection_key) is diverged
-    assert selection_key({"rms_acc": 0.3, "within_limits": True}) == (0.0, 0.3)
+    assert selection_key({"rms_acc": 0.3, "within_limits": True}) == (0.0, 0.0, 0.3)
+    # Saving a rough episode from ending early adds it to the completed mean: that must not count against it.
+    ends_early = {"rms_acc": 0.70, "rms_acc_completed": 0.481, "outside_limits": 2, "failure_rate": 0.2}
+    completes = {"rms_acc": 0.59, "rms_acc_completed": 0.516, "outside_limits": 2, "failure_rate": 0.1}
+    assert min([ends_early, completes], key=selection_key) is completes

@@ -302,11 +302,12 @@ def make_callbacks(cfg: TrainConfig, run_dir: Path, progress: bool) -> list[Any]
     class EvalMetricsCallback(BaseCallback):
         """Every ``eval_freq`` env steps: score the deterministic policy on held-out seeds of the selection env.
 
-        The best model is the one with the fewest episodes outside the limits
-        (ended early, or |RSD| >= 1, or |RTF| >= 1: the benchmark's criterion),
-        then the lowest mean RMS body acceleration over the episodes that ran to
-        the end, on seeds the benchmark never uses, on the env of
-        ``--eval-env-kwargs`` (by default the training env). On roads where every
+        The best model is the one with the fewest episodes that ended early, then
+        the fewest outside the limits (ended early, or |RSD| >= 1, or |RTF| >= 1:
+        the benchmark's criterion), then the lowest mean RMS body acceleration over
+        the episodes that ran to the end (:func:`susp_gym.metrics.selection_key`),
+        on seeds the benchmark never uses, on the env of ``--eval-env-kwargs`` (by
+        default the training env). On roads where every
         model leaves the limits sometimes (the passive car lifts the tire on the
         rough draws of ``road="mix"``) it is still the one that leaves them least.
         A residual agent is also evaluated before its first update.
@@ -316,7 +317,7 @@ def make_callbacks(cfg: TrainConfig, run_dir: Path, progress: bool) -> list[Any]
             super().__init__()
             self.memory = memory_spec(cfg)
             self.last_eval = 0
-            self.best = (math.inf, math.inf)  # (episodes outside the limits, mean rms_acc) of the best model
+            self.best = (math.inf, math.inf, math.inf)  # the best model's selection_key
             self.log_path = run_dir / "evaluations.jsonl"
 
         def _on_training_start(self) -> None:
