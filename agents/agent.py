@@ -29,7 +29,15 @@ from typing import Any
 import numpy as np
 
 from agents.algos import ALGOS, algo_class
-from agents.features import DEFAULT_FEATURES, AgentMemory, MemorySpec, base_law, feature_matrix, features
+from agents.features import (
+    DEFAULT_FEATURES,
+    AgentMemory,
+    MemorySpec,
+    base_law,
+    feature_matrix,
+    features,
+    own_columns,
+)
 from agents.policy_file import (
     NORMALIZE_JSON,
     TRUST_HINT,
@@ -93,7 +101,9 @@ class Agent:
 
     def transform(self, observation: np.ndarray) -> np.ndarray:
         """Raw observation(s) to what the network sees: features, then normalisation if any (stateless agents)."""
-        return self.normalize(features(observation, self.feature_set, self.memory.preview))
+        return self.normalize(
+            features(own_columns(observation, self.memory.preview), self.feature_set, self.memory.preview)
+        )
 
     def normalize(self, f: np.ndarray) -> np.ndarray:
         """The network's input(s) normalised by VecNormalize's statistics, if the run used them."""
@@ -113,7 +123,8 @@ class Agent:
     ) -> tuple[np.ndarray, Any]:
         """stable-baselines3's ``predict`` on raw observations, shape (4 + P,) or (n, 4 + P); actions in [-1, 1].
 
-        ``P`` is the road preview the agent was trained with (``memory.preview``, 0 without).
+        ``P`` is the road preview the agent was trained with (``memory.preview``); an agent without one
+        reads the first 4 columns of a wider observation (:func:`agents.features.own_columns`).
 
         For a stateful agent the returned state is its :class:`~agents.features.AgentMemory`
         (see the module docstring) and the action is the applied (filtered) one.
@@ -128,7 +139,7 @@ class Agent:
                 f"{self.name} is a residual agent on {self.memory.residual!r}: bind it to the env it drives "
                 "with agent.with_env(env) or load_agent(name, env)"
             )
-        f = features(observation, self.feature_set, self.memory.preview)
+        f = features(own_columns(observation, self.memory.preview), self.feature_set, self.memory.preview)
         single = f.ndim == 1
         f = f.reshape(-1, f.shape[-1])
         memory = start_memory(self.memory, f.shape[0], f.shape[1], state, episode_start, self.base)

@@ -211,9 +211,12 @@ class OnnxAgent:
     ) -> tuple[np.ndarray, Any]:
         """stable-baselines3's ``predict`` on raw observations, shape (W,) or (n, W); actions in [-1, 1].
 
-        ``W = 4``, plus the road-preview samples the agent was trained with.
+        ``W = 4``, plus the road-preview samples the agent was trained with; an agent without a preview reads
+        the first 4 columns of a wider observation.
         """
-        obs = np.asarray(observation, dtype=np.float32)
+        from agents.features import own_columns
+
+        obs = np.asarray(own_columns(observation, self.width - 4), dtype=np.float32)
         w = self.width
         if obs.shape[-1:] != (w,) or obs.ndim not in (1, 2):
             raise ValueError(f"observation must have shape ({w},) or (n, {w}), got {obs.shape}")

@@ -52,7 +52,8 @@ with ``P = preview_seconds / dt`` samples ``p_j = z_r(t + j dt) - z_r(t)``. The
 agent's ``MemorySpec.preview`` is ``P`` (train.py takes it from the env) and its
 feature vector is ``[f, p_1 / 0.1 m, ..., p_P / 0.1 m]``: still one fixed linear
 map of the observation (:func:`feature_matrix`), stacked by ``history`` like the
-rest. An agent runs only on envs that give the preview it was trained with.
+rest. An agent with a preview runs only on envs that give the preview it was
+trained with; one without ignores a preview the env gives (:func:`own_columns`).
 """
 
 from __future__ import annotations
@@ -112,6 +113,16 @@ def features(obs: np.ndarray, kind: str = DEFAULT_FEATURES, preview: int = 0) ->
             )
         raise ValueError(f"observation must have shape ({width},) or (n, {width}){why}, got {o.shape}")
     return (o @ feature_matrix(kind, preview).T).astype(np.float32)
+
+
+def own_columns(obs: np.ndarray, preview: int) -> np.ndarray:
+    """The columns of env observations an agent with ``preview`` samples reads.
+
+    All of them for an agent with a preview; the 4-state estimate for one without, which ignores the road
+    ahead on an env that gives it, as the classical laws without preview do.
+    """
+    o = np.asarray(obs)
+    return o[..., :4] if preview == 0 and o.ndim in (1, 2) and o.shape[-1] > 4 else o
 
 
 def observation_preview(obs_space: spaces.Box) -> int:

@@ -685,3 +685,25 @@ def test_a_preview_agent_drives_the_same_forces_in_training_evaluation_its_file_
         onnx_agent.predict(np.zeros(4, dtype=np.float32))
     with pytest.raises(ValueError, match="preview_seconds / dt must match"):
         rollout(gym.make("QuarterCarActive-v0", episode_seconds=1.0), again, seed=0)
+
+
+@pytest.mark.parametrize("name", ["ppo", "ppo-residual"])
+def test_an_agent_without_preview_ignores_the_preview_an_env_gives(name: str, tmp_path) -> None:
+    # The preview's noise has its own stream: the car, its sensors and so the forces are those of the plain env.
+    from agents.export import export_onnx
+    from susp_gym.evaluation import rollout
+
+    plain, with_preview = {"episode_seconds": 2.0}, {"episode_seconds": 2.0, "preview_seconds": 0.3}
+    agent = load_agent(name)
+    forces = rollout(
+        gym.make("QuarterCarActive-v0", **plain), agent.with_env(gym.make("QuarterCarActive-v0", **plain)), seed=3
+    ).force
+    env = gym.make("QuarterCarActive-v0", **with_preview)
+    assert env.observation_space.shape == (34,)
+    np.testing.assert_array_equal(rollout(env, agent.with_env(env), seed=3).force, forces)
+    if name == "ppo":
+        export_onnx(agent, tmp_path / "a.onnx")
+        onnx_forces = rollout(
+            gym.make("QuarterCarActive-v0", **with_preview), load_agent(tmp_path / "a.onnx"), seed=3
+        ).force
+        np.testing.assert_allclose(onnx_forces, forces, rtol=0, atol=0.01)

@@ -89,6 +89,22 @@ def test_resolve_policy_and_errors():
         evaluate.main(["--env-kwargs", "[1]", "--no-progress"])
 
 
+def test_all_skips_a_shipped_agent_trained_with_a_preview_the_env_does_not_give(tmp_path, monkeypatch, capsys):
+    import agents.agent
+
+    (tmp_path / "seer.zip").write_bytes(b"")  # only its record is read to decide
+    (tmp_path / "seer.json").write_text(json.dumps({"env_kwargs": {"road": "mix", "preview_seconds": 0.5}}))
+    (tmp_path / "blind.zip").write_bytes(b"")
+    (tmp_path / "blind.json").write_text(json.dumps({"env_kwargs": {"road": "mix"}}))
+    monkeypatch.setattr(agents.agent, "TRAINED_DIR", tmp_path)
+    plain = evaluate.parse_policies("all", {})
+    assert "blind" in plain and "seer" not in plain and "mpc-preview" not in plain
+    assert "seer: it sees a 0.5 s road preview" in capsys.readouterr().err
+    ahead = evaluate.parse_policies("all", {"preview_seconds": 0.5})
+    assert {"blind", "seer", "mpc-preview"} <= set(ahead)
+    assert "seer" not in evaluate.parse_policies("all", {"preview_seconds": 0.3})
+
+
 def test_evaluation_covers_the_whole_road_at_a_shorter_control_period():
     from baselines import Passive
     from susp_gym.evaluation import evaluate

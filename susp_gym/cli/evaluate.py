@@ -132,7 +132,11 @@ def parse_policies(text: str, env_kwargs: dict[str, Any] | None = None) -> list[
             print(f"note: skipping {', '.join(shipped_agents())}: {AGENTS_NEED}", file=sys.stderr)
             names = list(CONTROLLERS)
         if env_kwargs is not None:
-            names = [n for n in names if n not in CONTROLLERS or _can_run(CONTROLLERS[n], env_kwargs)]
+            names = [
+                n
+                for n in names
+                if (_can_run(CONTROLLERS[n], env_kwargs) if n in CONTROLLERS else _agent_fits(n, env_kwargs))
+            ]
     else:
         names = [n.strip() for n in text.split(",") if n.strip()]
     if not names:
@@ -143,6 +147,19 @@ def parse_policies(text: str, env_kwargs: dict[str, Any] | None = None) -> list[
 def _lacks_preview(cls: type | None, env_kwargs: dict[str, Any]) -> bool:
     """Whether a controller needs road preview and these env options give none."""
     return getattr(cls, "requires_preview", False) and not env_kwargs.get("preview_seconds")
+
+
+def _agent_fits(name: str, env_kwargs: dict[str, Any]) -> bool:
+    """Whether shipped agent ``name`` can drive this env: one trained with a road preview needs the same one."""
+    from agents.agent import read_training_record, resolve_model_path
+
+    trained = read_training_record(resolve_model_path(name)).get("env_kwargs") or {}
+    need = EnvConfig.from_kwargs(dict(trained)).preview_steps
+    if need and EnvConfig.from_kwargs(dict(env_kwargs)).preview_steps != need:
+        seconds = EnvConfig.from_kwargs(dict(trained)).preview_seconds
+        print(f"note: skipping {name}: it sees a {seconds:g} s road preview (preview_seconds)", file=sys.stderr)
+        return False
+    return True
 
 
 def _can_run(cls: type, env_kwargs: dict[str, Any]) -> bool:
