@@ -120,10 +120,19 @@ def test_sac_and_ppo_are_shipped_with_their_records() -> None:
         assert (TRAINED_DIR / f"{name}.zip").stat().st_size < 5_000_000  # small files in git
 
 
+def _paper_road_for(name: str) -> dict:
+    """The paper road with the road preview shipped agent ``name`` was trained with (if any)."""
+    trained = json.loads((TRAINED_DIR / f"{name}.json").read_text())["env_kwargs"]
+    return {"preview_seconds": trained["preview_seconds"]} if trained.get("preview_seconds") else {}
+
+
 @pytest.mark.parametrize("name", shipped_agents())
 def test_shipped_agent_loads_and_acts_within_bounds(name: str) -> None:
-    agent = load_agent(name, gym.make("QuarterCarActive-v0"))  # a residual agent builds its base law from it
-    obs = np.random.default_rng(2).normal(scale=[0.05, 0.2, 0.05, 0.5], size=(32, 4)).astype(np.float32)
+    kwargs = _paper_road_for(name)
+    agent = load_agent(name, gym.make("QuarterCarActive-v0", **kwargs))  # a residual agent builds its base law
+    width = gym.make("QuarterCarActive-v0", **kwargs).observation_space.shape[0]
+    scale = [0.05, 0.2, 0.05, 0.5, *[0.02] * (width - 4)]
+    obs = np.random.default_rng(2).normal(scale=scale, size=(32, width)).astype(np.float32)
     actions, _ = agent.predict(obs, deterministic=True)
     assert actions.shape == (32, 1)
     assert np.all(np.isfinite(actions)) and np.all(np.abs(actions) <= 1)
@@ -132,7 +141,7 @@ def test_shipped_agent_loads_and_acts_within_bounds(name: str) -> None:
     single, _ = agent.predict(obs[0], deterministic=True)
     np.testing.assert_allclose(single, actions[0], rtol=1e-6)
 
-    env = gym.make("QuarterCarActive-v0")
+    env = gym.make("QuarterCarActive-v0", **kwargs)
     o, _ = env.reset(seed=7)
     for _ in range(300):  # 3 s: up to the bump
         a, _ = agent.predict(o, deterministic=True)

@@ -34,8 +34,13 @@ def test_policy_all_out_dir_writes_every_file(tmp_path, capsys):
     )
     assert code == 0
     printed = capsys.readouterr().out
-    # 'all' leaves out what the env cannot run: mpc-preview on an env without road preview.
-    expected = [n for n in evaluate.policy_names() if not getattr(CONTROLLERS.get(n), "requires_preview", False)]
+    # 'all' leaves out what the env cannot run: mpc-preview and ppo-preview on an env without road preview.
+    expected = [
+        n
+        for n in evaluate.policy_names()
+        if not getattr(CONTROLLERS.get(n), "requires_preview", False) and n != "ppo-preview"
+    ]
+    assert "ppo-preview" in evaluate.policy_names()
     for name in expected:
         if name in CONTROLLERS:
             assert name in printed
