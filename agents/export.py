@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.features import DEFAULT_FEATURES, MemorySpec, feature_matrix
+from agents.features import DEFAULT_FEATURES, MemorySpec, feature_matrix, own_columns
 
 ONNX_NEED = "ONNX policies need onnx and onnxruntime: pip install -e '.[onnx]'"
 INPUT_NAME = "observation"
@@ -214,8 +214,6 @@ class OnnxAgent:
         ``W = 4``, plus the road-preview samples the agent was trained with; an agent without a preview reads
         the first 4 columns of a wider observation.
         """
-        from agents.features import own_columns
-
         obs = np.asarray(own_columns(observation, self.width - 4), dtype=np.float32)
         w = self.width
         if obs.shape[-1:] != (w,) or obs.ndim not in (1, 2):

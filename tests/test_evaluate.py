@@ -108,6 +108,10 @@ def test_all_skips_a_shipped_agent_trained_with_a_preview_the_env_does_not_give(
     ahead = evaluate.parse_policies("all", {"preview_seconds": 0.5})
     assert {"blind", "seer", "mpc-preview"} <= set(ahead)
     assert "seer" not in evaluate.parse_policies("all", {"preview_seconds": 0.3})
+    with pytest.raises(SystemExit):  # named explicitly on an env without its preview: a one-line error
+        evaluate.main(["--policy", "seer", "--episodes", "1", "--no-progress"])
+    err = capsys.readouterr().err
+    assert "seer sees a 0.5 s road preview: give '{\"preview_seconds\": 0.5}' in --env-kwargs" in err
 
 
 def test_evaluation_covers_the_whole_road_at_a_shorter_control_period():

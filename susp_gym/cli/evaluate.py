@@ -149,17 +149,30 @@ def _lacks_preview(cls: type | None, env_kwargs: dict[str, Any]) -> bool:
     return getattr(cls, "requires_preview", False) and not env_kwargs.get("preview_seconds")
 
 
-def _agent_fits(name: str, env_kwargs: dict[str, Any]) -> bool:
-    """Whether shipped agent ``name`` can drive this env: one trained with a road preview needs the same one."""
+def _preview_mismatch(name: str, env_kwargs: dict[str, Any]) -> str | None:
+    """Why saved agent ``name`` cannot drive this env (a road preview it was trained with and the env lacks), or None.
+
+    The reason reads after the agent's name: ``"sees a 0.5 s road preview: give ..."``.
+    """
     from agents.agent import read_training_record, resolve_model_path
 
-    trained = read_training_record(resolve_model_path(name)).get("env_kwargs") or {}
-    need = EnvConfig.from_kwargs(dict(trained)).preview_steps
-    if need and EnvConfig.from_kwargs(dict(env_kwargs)).preview_steps != need:
-        seconds = EnvConfig.from_kwargs(dict(trained)).preview_seconds
-        print(f"note: skipping {name}: it sees a {seconds:g} s road preview (preview_seconds)", file=sys.stderr)
-        return False
-    return True
+    if not (name in shipped_agents() or (name.endswith(".zip") and Path(name).is_file())):
+        return None  # ONNX files check their input width themselves; unknown names fail in resolve_policy
+    trained = EnvConfig.from_kwargs(dict(read_training_record(resolve_model_path(name)).get("env_kwargs") or {}))
+    if trained.preview_steps and EnvConfig.from_kwargs(dict(env_kwargs)).preview_steps != trained.preview_steps:
+        return (
+            f"sees a {trained.preview_seconds:g} s road preview: give "
+            f"'{{\"preview_seconds\": {trained.preview_seconds:g}}}' in --env-kwargs"
+        )
+    return None
+
+
+def _agent_fits(name: str, env_kwargs: dict[str, Any]) -> bool:
+    """Whether shipped agent ``name`` can drive this env; a note on stderr when not (``--policy all`` skips it)."""
+    why = _preview_mismatch(name, env_kwargs)
+    if why is not None:
+        print(f"note: skipping {name}: it {why}", file=sys.stderr)
+    return why is None
 
 
 def _can_run(cls: type, env_kwargs: dict[str, Any]) -> bool:
@@ -377,6 +390,9 @@ def main(argv: list[str] | None = None) -> int:
         for n in names:
             if _lacks_preview(CONTROLLERS.get(n), env_kwargs):
                 raise ValueError(f"{n} needs road preview: give preview_seconds > 0 in --env-kwargs")
+            why = None if n in CONTROLLERS else _preview_mismatch(n, env_kwargs)
+            if why is not None:
+                raise ValueError(f"{n} {why}")
         if args.oracle_rsd is not None and fronts.ORACLE not in names:
             raise ValueError("--oracle-rsd is the bound of --policy oracle; add oracle to --policy")
         if args.suite is not None and fronts.ORACLE in names:
