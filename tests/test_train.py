@@ -412,6 +412,33 @@ def test_selection_defaults_to_the_training_env_and_seed_sets_are_disjoint() -> 
     assert not (scoring & selection) and not (selection & training) and not (scoring & training)
 
 
+@pytest.mark.parametrize("algo, n_envs", [("ppo", 2), ("sac", 1)])
+def test_training_envs_start_from_the_runs_own_seeds_not_the_models(algo: str, n_envs: int, tmp_path: Path) -> None:
+    # SB3 re-seeds the env with the model's seed (env i: seed + i); train.py must put back 100000 + 1000 s + i.
+    import gymnasium as gym
+
+    from agents.features import features
+    from susp_gym.cli import train
+
+    argv = ["--algo", algo, "--seed", "2", "--n-envs", str(n_envs), "--env-kwargs", '{"road": "mix"}']
+    cfg = train.config_from_args(train.build_parser().parse_args(argv), argv)
+    venv = train.build_model(cfg, tmp_path, resume=False).get_env()
+    venv.reset()
+    for _ in range(30):  # the estimate starts at zero: drive a little so that the noise and road show
+        x, *_ = venv.step(np.zeros((n_envs, 1), dtype=np.float32))
+
+    def driven(seed: int) -> np.ndarray:
+        env = gym.make("QuarterCarActive-v0", road="mix")
+        env.reset(seed=seed)
+        for _ in range(30):
+            obs, *_ = env.step(np.zeros(1, dtype=np.float32))
+        return features(obs)
+
+    for i in range(n_envs):
+        np.testing.assert_allclose(x[i], driven(train.TRAIN_SEED_BASE + 2 * 1000 + i), rtol=1e-5, atol=1e-7)
+        assert not np.allclose(x[i], driven(2 + i))  # SB3's seeds give other roads and noise: the test can fail
+
+
 def test_a_residual_agent_trains_on_its_base_law_is_evaluated_before_its_first_update_and_loads(
     tmp_path: Path, capsys: pytest.CaptureFixture
 ) -> None:

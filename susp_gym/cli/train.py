@@ -567,6 +567,9 @@ def build_model(cfg: TrainConfig, run_dir: Path, resume: bool) -> Any:
         model = cls(policy, venv, seed=cfg.seed, device=cfg.device, tensorboard_log=tb, verbose=0, **kw)
     except (TypeError, ValueError, AssertionError) as exc:  # SB3's own checks of its arguments
         raise ValueError(f"the hyperparameters do not make a {cfg.algo} model: {exc}") from exc
+    # SB3's set_random_seed re-seeds the env with the model's seed (env i: cfg.seed + i), which would put
+    # runs s and s + 1 on 7 of the same 8 streams and on the scoring seeds: restore the run's own seeds.
+    venv.seed(TRAIN_SEED_BASE + SEED_STRIDE * cfg.seed)
     if train_opts["residual"] is not None:
         zero_action_layer(model)
     return model
