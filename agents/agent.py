@@ -101,9 +101,11 @@ class Agent:
 
     def transform(self, observation: np.ndarray) -> np.ndarray:
         """Raw observation(s) to what the network sees: features, then normalisation if any (stateless agents)."""
-        return self.normalize(
-            features(own_columns(observation, self.memory.preview), self.feature_set, self.memory.preview)
-        )
+        return self.normalize(self._features(observation))
+
+    def _features(self, observation: np.ndarray) -> np.ndarray:
+        """The feature vector(s) of raw observation(s): the columns this agent reads, mapped."""
+        return features(own_columns(observation, self.memory.preview), self.feature_set, self.memory.preview)
 
     def normalize(self, f: np.ndarray) -> np.ndarray:
         """The network's input(s) normalised by VecNormalize's statistics, if the run used them."""
@@ -139,7 +141,7 @@ class Agent:
                 f"{self.name} is a residual agent on {self.memory.residual!r}: bind it to the env it drives "
                 "with agent.with_env(env) or load_agent(name, env)"
             )
-        f = features(own_columns(observation, self.memory.preview), self.feature_set, self.memory.preview)
+        f = self._features(observation)
         single = f.ndim == 1
         f = f.reshape(-1, f.shape[-1])
         memory = start_memory(self.memory, f.shape[0], f.shape[1], state, episode_start, self.base)

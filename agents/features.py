@@ -343,7 +343,7 @@ class AgentMemory:
         """The applied actions for raw network actions (n, 1): clipped to [-1, 1], then filtered; remembered.
 
         A residual agent adds them, times ``residual_scale``, to its base law's
-        actions for the raw env ``observation`` (n, 4) and clips the sum.
+        actions for the raw env ``observation`` (n, 4 + preview) and clips the sum.
         """
         raw = np.clip(np.asarray(raw, dtype=np.float32).reshape(self.n, 1), -1.0, 1.0)
         if self.base is not None:

@@ -61,8 +61,7 @@ class FeatureVecEnv(VecEnvWrapper):
             raise ValueError(f"force_rate_penalty must be a number >= 0, got {force_rate_penalty!r}")
         # The memory also holds the last applied action that the penalty differences against.
         self._stateful = spec.stateful or self.force_rate_penalty > 0
-        n_features = feature_space(venv.observation_space, kind).shape[0]
-        self.memory = AgentMemory(spec, venv.num_envs, n_features, base)
+        self.memory = AgentMemory(spec, venv.num_envs, spec.n_features(kind), base)
         self._rate = np.zeros(venv.num_envs, dtype=np.float32)
         self._obs: np.ndarray | None = None  # the env's last observations, which a base law acts on
 

@@ -3,8 +3,8 @@
     pip install sbx-rl            # not a dependency of susp-gym: measured here before any adoption
     python benchmarks/sbx_speed.py --steps 6000
 
-Both train SAC with the shipped agent's settings (agents/configs/sac.json: 64x64
-networks, batch 256, one gradient step per env step) on ``QuarterCarActive-v0``
+Both train SAC with the shipped agent's settings, read from agents/configs/sac.json
+(64x64 networks, batch 256, one gradient step per env step) on ``QuarterCarActive-v0``
 for ``--learning-starts`` random steps and then ``--steps`` learning steps; the
 script times the learning steps only, alternating the two libraries ``--rounds``
 times so that both see the same machine load, and prints the steps per second and
@@ -28,20 +28,12 @@ def timed_learn(cls: type, steps: int, learning_starts: int, seed: int) -> float
     import gymnasium as gym
 
     import susp_gym  # noqa: F401  (registers the env)
+    from agents.algos import default_hyperparams, split_hyperparams
 
-    env = gym.make("QuarterCarActive-v0")
-    model = cls(
-        "MlpPolicy",
-        env,
-        learning_rate=3e-4,
-        buffer_size=100_000,
-        learning_starts=learning_starts,
-        batch_size=256,
-        gamma=0.98,
-        policy_kwargs={"net_arch": [64, 64]},
-        seed=seed,
-        verbose=0,
-    )
+    _, kwargs = split_hyperparams(default_hyperparams("sac"))  # the shipped SAC's constructor arguments
+    policy = kwargs.pop("policy")
+    kwargs["learning_starts"] = learning_starts
+    model = cls(policy, gym.make("QuarterCarActive-v0"), seed=seed, verbose=0, **kwargs)
     model.learn(total_timesteps=learning_starts + 200)  # random steps, then the first updates (JAX compiles here)
     t0 = time.perf_counter()
     model.learn(total_timesteps=steps, reset_num_timesteps=False)

@@ -112,6 +112,9 @@ def test_all_skips_a_shipped_agent_trained_with_a_preview_the_env_does_not_give(
         evaluate.main(["--policy", "seer", "--episodes", "1", "--no-progress"])
     err = capsys.readouterr().err
     assert "seer sees a 0.5 s road preview: give '{\"preview_seconds\": 0.5}' in --env-kwargs" in err
+    with pytest.raises(SystemExit):  # on a front too
+        evaluate.main(["--front", "dlqr,seer", "--episodes", "1", "--no-progress"])
+    assert "seer sees a 0.5 s road preview" in capsys.readouterr().err
 
 
 def test_evaluation_covers_the_whole_road_at_a_shorter_control_period():

@@ -123,8 +123,9 @@ def parse_policies(text: str, env_kwargs: dict[str, Any] | None = None) -> list[
     """``all`` or a comma-separated list of names, in the given order, without repeats.
 
     ``all`` leaves the shipped agents out, with a note, when torch or stable-baselines3 is missing;
-    given the env kwargs, also the controllers that need road preview when the env has none
-    (``preview_seconds``), and those whose optional packages are missing (mpc: osqp).
+    given the env kwargs, also the policies whose road preview the env does not give
+    (:func:`preview_problem`; a note for agents), and the controllers whose optional packages
+    are missing (mpc: osqp).
     """
     if text == "all":
         names = policy_names()
@@ -132,11 +133,7 @@ def parse_policies(text: str, env_kwargs: dict[str, Any] | None = None) -> list[
             print(f"note: skipping {', '.join(shipped_agents())}: {AGENTS_NEED}", file=sys.stderr)
             names = list(CONTROLLERS)
         if env_kwargs is not None:
-            names = [
-                n
-                for n in names
-                if (_can_run(CONTROLLERS[n], env_kwargs) if n in CONTROLLERS else _agent_fits(n, env_kwargs))
-            ]
+            names = [n for n in names if _can_run(n, env_kwargs)]
     else:
         names = [n.strip() for n in text.split(",") if n.strip()]
     if not names:
@@ -144,16 +141,17 @@ def parse_policies(text: str, env_kwargs: dict[str, Any] | None = None) -> list[
     return list(dict.fromkeys(names))
 
 
-def _lacks_preview(cls: type | None, env_kwargs: dict[str, Any]) -> bool:
-    """Whether a controller needs road preview and these env options give none."""
-    return getattr(cls, "requires_preview", False) and not env_kwargs.get("preview_seconds")
+def preview_problem(name: str, env_kwargs: dict[str, Any]) -> str | None:
+    """Why policy ``name`` cannot drive an env with these options for want of its road preview, or None.
 
-
-def _preview_mismatch(name: str, env_kwargs: dict[str, Any]) -> str | None:
-    """Why saved agent ``name`` cannot drive this env (a road preview it was trained with and the env lacks), or None.
-
-    The reason reads after the agent's name: ``"sees a 0.5 s road preview: give ..."``.
+    A controller with ``requires_preview`` needs ``preview_seconds > 0``; a saved agent trained
+    with a preview needs the same number of samples. The reason reads after the policy's name.
     """
+    cls = CONTROLLERS.get(name)
+    if cls is not None:
+        if getattr(cls, "requires_preview", False) and not env_kwargs.get("preview_seconds"):
+            return "needs road preview: give preview_seconds > 0 in --env-kwargs"
+        return None
     from agents.agent import read_training_record, resolve_model_path
 
     if not (name in shipped_agents() or (name.endswith(".zip") and Path(name).is_file())):
@@ -167,20 +165,25 @@ def _preview_mismatch(name: str, env_kwargs: dict[str, Any]) -> str | None:
     return None
 
 
-def _agent_fits(name: str, env_kwargs: dict[str, Any]) -> bool:
-    """Whether shipped agent ``name`` can drive this env; a note on stderr when not (``--policy all`` skips it)."""
-    why = _preview_mismatch(name, env_kwargs)
+def check_preview(names: list[str], env_kwargs: dict[str, Any]) -> None:
+    """``ValueError`` naming the first policy in ``names`` whose road preview the env does not give."""
+    for n in names:
+        why = preview_problem(n, env_kwargs)
+        if why is not None:
+            raise ValueError(f"{n} {why}")
+
+
+def _can_run(name: str, env_kwargs: dict[str, Any]) -> bool:
+    """Whether ``--policy all`` keeps ``name`` on this env (its preview, its optional packages)."""
+    why = preview_problem(name, env_kwargs)
     if why is not None:
-        print(f"note: skipping {name}: it {why}", file=sys.stderr)
-    return why is None
-
-
-def _can_run(cls: type, env_kwargs: dict[str, Any]) -> bool:
-    if _lacks_preview(cls, env_kwargs):
+        if name not in CONTROLLERS:
+            print(f"note: skipping {name}: it {why}", file=sys.stderr)
         return False
+    cls = CONTROLLERS.get(name)
     missing = [m for m in getattr(cls, "requires_modules", ()) if importlib.util.find_spec(m) is None]
     if missing:
-        print(f"note: skipping {cls.name}: needs {', '.join(missing)} (pip install -e '.[mpc]')", file=sys.stderr)
+        print(f"note: skipping {name}: needs {', '.join(missing)} (pip install -e '.[mpc]')", file=sys.stderr)
     return not missing
 
 
@@ -256,11 +259,10 @@ def front_plan(
         raise ValueError(f"--front needs one or more family or policy names, got {text!r}")
     families: list[tuple[str, Any, tuple[float, ...] | None]] = []
     points: dict[str, Callable[[gym.Env], Policy]] = {"passive": resolve_policy("passive")}
+    check_preview(list(dict.fromkeys(names)), env_kwargs)
     for name in dict.fromkeys(names):
         cls = CONTROLLERS.get(name)
         if cls is not None and cls.front_knob is not None:
-            if _lacks_preview(cls, env_kwargs):
-                raise ValueError(f"{name} needs road preview: give preview_seconds > 0 in --env-kwargs")
             vals = values.get(name)
             for v in vals or ():
                 cls.front_member(v)  # a bad knob value fails now
@@ -387,12 +389,7 @@ def main(argv: list[str] | None = None) -> int:
         if out is not None:
             check_output_dir("--out", out)
         names = parse_policies(args.policy, env_kwargs)
-        for n in names:
-            if _lacks_preview(CONTROLLERS.get(n), env_kwargs):
-                raise ValueError(f"{n} needs road preview: give preview_seconds > 0 in --env-kwargs")
-            why = None if n in CONTROLLERS else _preview_mismatch(n, env_kwargs)
-            if why is not None:
-                raise ValueError(f"{n} {why}")
+        check_preview(names, env_kwargs)
         if args.oracle_rsd is not None and fronts.ORACLE not in names:
             raise ValueError("--oracle-rsd is the bound of --policy oracle; add oracle to --policy")
         if args.suite is not None and fronts.ORACLE in names:
