@@ -81,8 +81,7 @@ def ship(
     res = evaluate(name, lambda env: load_agent(dst, env), env_kwargs=score_kwargs, episodes=episodes, seed=0)
     evaluation = {k: res.summary[k] for k in REPORT_KEYS}
     evaluation.update({f"{k}_std": res.summary[f"{k}_std"] for k in REPORT_KEYS if f"{k}_std" in res.summary})
-    evaluation["max_peak_rsd"] = max(r["peak_rsd"] for r in res.episodes)
-    evaluation["max_peak_rtf"] = max(r["peak_rtf"] for r in res.episodes)
+    evaluation.update({k: res.summary[k] for k in ("max_peak_rsd", "max_peak_rtf")})
     evaluation["episodes"] = episodes
     evaluation["env_kwargs"] = score_kwargs
     evaluation["seeds"] = f"0..{episodes - 1}"

@@ -245,8 +245,6 @@ def score_run(run_dir: Path, env_kwargs: dict[str, Any], episodes: int) -> dict[
     path = run_dir / "best_model.zip"
     res = evaluate("trial", lambda env: load_agent(path, env), env_kwargs=env_kwargs, episodes=episodes, seed=0)
     summary = {k: v for k, v in res.summary.items() if isinstance(v, (int, float))}
-    summary["max_peak_rsd"] = max(r["peak_rsd"] for r in res.episodes)
-    summary["max_peak_rtf"] = max(r["peak_rtf"] for r in res.episodes)
     summary["within_limits"] = within_limits(res.episodes)
     return summary
 

@@ -84,10 +84,10 @@ def summary_of(res: Any) -> dict[str, Any]:
     return {
         "rms_acc": s["rms_acc"],
         "peak_acc": s["peak_acc"],
-        "max_peak_acc": max(r["peak_acc"] for r in res.episodes),
+        "max_peak_acc": s["max_peak_acc"],
         "peak_rsd": s["peak_rsd"],
-        "max_peak_rsd": max(r["peak_rsd"] for r in res.episodes),
-        "max_peak_rtf": max(r["peak_rtf"] for r in res.episodes),
+        "max_peak_rsd": s["max_peak_rsd"],
+        "max_peak_rtf": s["max_peak_rtf"],
         "rms_force_rate": s["rms_force_rate"],
         "failures": sum(bool(r["failed"]) for r in res.episodes),
     }

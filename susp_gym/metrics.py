@@ -215,7 +215,8 @@ def selection_key(row: dict[str, Any]) -> tuple[float, float, float]:
 def aggregate(rows: list[dict[str, float]]) -> dict[str, float]:
     """Mean over episodes of every numeric metric, plus ``<key>_std`` and ``episodes``.
 
-    ``failed`` becomes ``failure_rate``.
+    ``failed`` becomes ``failure_rate``; every ``peak_<x>`` also gets ``max_peak_<x>``, its largest value over
+    the episodes (the worst episode's peak: a limit is kept only if it is kept on every episode).
     """
     if not rows:
         raise ValueError("aggregate needs at least one episode")
@@ -229,6 +230,8 @@ def aggregate(rows: list[dict[str, float]]) -> dict[str, float]:
         with np.errstate(over="ignore", invalid="ignore"):
             out[key] = float(vals.mean())
             out[f"{key}_std"] = float(vals.std(ddof=1)) if len(rows) > 1 else 0.0
+        if key.startswith("peak_"):
+            out[f"max_{key}"] = float(vals.max())
     if "comfort_band" in out and "wk_rms_acc" in out:
         out["comfort_band"] = comfort_band(out["wk_rms_acc"])  # a band of the mean, not a mean of bands
     out["episodes"] = len(rows)

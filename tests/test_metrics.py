@@ -62,6 +62,13 @@ def test_aggregate_mean_std_and_failure_rate():
         aggregate([])
 
 
+def test_aggregate_keeps_the_worst_episodes_peak():
+    rows = [{"peak_rsd": 0.4, "rms_acc": 1.0, "failed": False}, {"peak_rsd": 1.2, "rms_acc": 3.0, "failed": False}]
+    agg = aggregate(rows)
+    assert agg["peak_rsd"] == pytest.approx(0.8) and agg["max_peak_rsd"] == 1.2  # the mean hides the 2nd's limit
+    assert "max_rms_acc" not in agg
+
+
 def test_rms_of_a_diverged_record_is_finite_without_warnings():
     import warnings
 

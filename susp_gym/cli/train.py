@@ -351,8 +351,6 @@ def make_callbacks(cfg: TrainConfig, run_dir: Path, progress: bool) -> list[Any]
                 for t in run_episodes(agent.with_env, seeds, selection_env_kwargs(cfg), env_id=ENV_ID)
             ]
             s = aggregate(rows)
-            s["max_peak_rsd"] = max(r["peak_rsd"] for r in rows)
-            s["max_peak_rtf"] = max(r["peak_rtf"] for r in rows)
             within = within_limits(rows)
             outside = sum(not within_limits([r]) for r in rows)  # episodes outside the limits
             keys = (*EVAL_KEYS, "max_peak_rsd", "max_peak_rtf")
