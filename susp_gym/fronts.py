@@ -92,8 +92,8 @@ class Front:
 def point_from_result(result: EvaluationResult, knob: float | None = None) -> FrontPoint:
     """A point from an evaluation: its summary, the worst episode's peaks and whether it is admissible."""
     summary = {k: float(v) for k, v in result.summary.items() if isinstance(v, (int, float))}
-    summary["worst_peak_rsd"] = max(float(r["peak_rsd"]) for r in result.episodes)
-    summary["worst_peak_rtf"] = max(float(r["peak_rtf"]) for r in result.episodes)
+    summary["worst_peak_rsd"] = summary["max_peak_rsd"]  # the names fronts.json has always had
+    summary["worst_peak_rtf"] = summary["max_peak_rtf"]
     summary["admissible"] = within_limits(result.episodes)
     return FrontPoint(label=result.name, knob=knob, summary=summary)
 
