@@ -273,3 +273,24 @@ def test_episode_steps_gives_the_full_road_at_another_dt():
     env = gym.make("QuarterCarActive-v0", max_episode_steps=n, **kw)
     _, rewards, _ = rollout(env)
     assert len(rewards) == 3000
+
+
+def test_reward_cap_benchmark_counts_the_capped_steps():
+    """benchmarks/reward_cap.py: none at zero weights, more with larger weights, nearly all with huge ones."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "reward_cap.py"
+    spec = importlib.util.spec_from_file_location("reward_cap", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    road = {"road": "iso8608-C", "speed": 20.0, "episode_seconds": 3.0}
+    zero = {"acc": 0.0, "rtf": 0.0, "force": 0.0, "limit": 0.0}
+    share, mean = module.capped_share("passive", {**road, "reward_weights": zero}, range(1000, 1001))
+    assert share == 0.0 and mean == 1.0  # no cost at all: every reward is exactly 1
+    shares = [
+        module.capped_share("passive", {**road, "reward_weights": {"acc": w, "rtf": w}}, range(1000, 1001))[0]
+        for w in (0.25, 1.0, 1e6)
+    ]
+    assert 0.0 < shares[0] < shares[1] < shares[2]
+    assert shares[2] > 0.9  # a huge comfort weight caps every step the body moves
