@@ -4,6 +4,7 @@
     python benchmarks/heldout.py --sweep sweeps/res-ppo                            # every trial of a sweep
     python benchmarks/heldout.py sac ppo --episodes 20 --out heldout.json          # shipped agents by name
     python benchmarks/heldout.py --sweep sweeps/ppo-preview --preview-seconds 0.5  # agents that see the road ahead
+    python benchmarks/heldout.py runs/c/best_model.zip --reference heldout.json    # its classical rows, not re-scored
 
 Scoring, as in docs/RL.md's held-out protocol (no training or selection seed is
 used here):
@@ -93,6 +94,26 @@ def summary_of(res: Any) -> dict[str, Any]:
     }
 
 
+def read_reference(path: Path, episodes: int, preview_seconds: float) -> dict[str, Any]:
+    """The reference rows of an earlier run (JSON only), checked to be for the same seeds, preview and roads."""
+    try:
+        earlier = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise SystemExit(f"--reference {path}: not a readable heldout.py JSON ({exc})") from exc
+    if not isinstance(earlier, dict) or not isinstance(earlier.get("roads"), dict):
+        raise SystemExit(f"--reference {path}: not a heldout.py --out JSON (no 'roads')")
+    got = (earlier.get("episodes"), earlier.get("preview_seconds"))
+    if got != (episodes, preview_seconds):
+        raise SystemExit(
+            f"--reference {path} was scored with episodes {got[0]}, preview_seconds {got[1]}; this run asks for "
+            f"episodes {episodes}, preview_seconds {preview_seconds}: give the same, or no --reference"
+        )
+    missing = [r for r in ROADS if r not in earlier["roads"]]
+    if missing:
+        raise SystemExit(f"--reference {path} has no rows for road(s) {missing}")
+    return earlier
+
+
 def models_of(args: argparse.Namespace) -> tuple[dict[str, str], list[str]]:
     """Label -> model path (or shipped name), from the arguments and ``--sweep``'s trials; the trials' labels."""
     models = {Path(m).parent.name if m.endswith(".zip") else m: m for m in args.models}
@@ -116,6 +137,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--preview-seconds", type=float, default=0.0, help="the road preview every road gives, s (default 0: none)"
     )
+    parser.add_argument(
+        "--reference",
+        type=Path,
+        default=None,
+        help="an earlier --out JSON with the same --episodes and --preview-seconds: reuse its passive, classical "
+        "and front rows instead of scoring them again (about 2 min)",
+    )
     args = parser.parse_args(argv)
     if args.episodes < 5:
         parser.error(f"--episodes must be >= 5, got {args.episodes}")
@@ -130,23 +158,32 @@ def main(argv: list[str] | None = None) -> int:
     from susp_gym.fronts import family_front
 
     models, sweep_models = models_of(args)
+    earlier = read_reference(args.reference, args.episodes, args.preview_seconds) if args.reference else None
     t0 = time.perf_counter()
     out: dict[str, Any] = {"episodes": args.episodes, "preview_seconds": args.preview_seconds, "roads": {}}
     for road, road_kwargs in ROADS.items():
         env_kwargs = {**road_kwargs, **preview}
-        passive = summary_of(evaluate("passive", CONTROLLERS["passive"].from_env, env_kwargs, args.episodes, 0))
-        fronts = [family_front(f, CONTROLLERS[f], env_kwargs, episodes=args.episodes) for f in FAMILIES]
-        defaults = {f: summary_of(evaluate(f, CONTROLLERS[f].from_env, env_kwargs, args.episodes, 0)) for f in FAMILIES}
+        if earlier is not None:
+            old = earlier["roads"][road]
+            passive, defaults, reference = old["passive"], old["classical"], old["with_preview"]
+            front_rows = old["fronts"]
+        else:
+            passive = summary_of(evaluate("passive", CONTROLLERS["passive"].from_env, env_kwargs, args.episodes, 0))
+            fronts = [family_front(f, CONTROLLERS[f], env_kwargs, episodes=args.episodes) for f in FAMILIES]
+            front_rows = {f.name: [{"label": q.label, **q.summary} for q in f.points] for f in fronts}
+            defaults = {
+                f: summary_of(evaluate(f, CONTROLLERS[f].from_env, env_kwargs, args.episodes, 0)) for f in FAMILIES
+            }
+            # The classical law that uses the preview: a reference row, not a point of the fronts without preview.
+            reference = {}
+            if preview:
+                reference["mpc-preview"] = summary_of(
+                    evaluate("mpc-preview", CONTROLLERS["mpc-preview"].from_env, env_kwargs, args.episodes, 0)
+                )
         # The classical points: every family member and each family's default (dlqr's and mpc's q1 = 50 lie
         # between their knob values and below the line joining them).
-        points = [(q.rsd, q.rms) for f in fronts for q in f.points]
+        points = [(q["peak_rsd"], q["rms_acc"]) for rows_ in front_rows.values() for q in rows_]
         points += [(d["peak_rsd"], d["rms_acc"]) for d in defaults.values()]
-        # The classical law that uses the preview: a reference row, not a point of the fronts without preview.
-        reference = {}
-        if preview:
-            reference["mpc-preview"] = summary_of(
-                evaluate("mpc-preview", CONTROLLERS["mpc-preview"].from_env, env_kwargs, args.episodes, 0)
-            )
         rows = {}
         for label, path in models.items():
             row = score_model(label, path, env_kwargs, args.episodes)
@@ -166,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
             "passive": passive,
             "classical": defaults,
             "with_preview": reference,
-            "fronts": {f.name: [{"label": q.label, **q.summary} for q in f.points] for f in fronts},
+            "fronts": front_rows,
             "models": rows,
             "over_models": stats,
         }

@@ -190,3 +190,36 @@ def test_front_needs_a_road_known_in_advance(tmp_path, capsys):
         evaluate.main(["--front", "lqr", "--road", "iso8608-C", "--out", str(tmp_path / "o"), "--no-progress"])
     assert "known in advance" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def _heldout_module():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "heldout.py"
+    spec = importlib.util.spec_from_file_location("heldout", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_heldout_scores_against_the_reference_rows_it_is_given(tmp_path, capsys):
+    """benchmarks/heldout.py --reference: the model is scored, the passive and front rows are the file's."""
+    heldout = _heldout_module()
+    row = {"rms_acc": 1.0, "peak_acc": 1.0, "max_peak_acc": 1.0, "peak_rsd": 0.1, "max_peak_rsd": 0.1}
+    row |= {"max_peak_rtf": 0.1, "rms_force_rate": 0.0, "failures": 0}
+    # A made-up front: RMS 1.0 at peak RSD 0 falling to 0.0 at 1, so the model's front RMS is 1 - its peak RSD.
+    front = [{"label": "f a", "peak_rsd": 0.0, "rms_acc": 1.0}, {"label": "f b", "peak_rsd": 1.0, "rms_acc": 0.0}]
+    road = {"passive": {**row, "rms_acc": 2.0}, "classical": {}, "with_preview": {}, "fronts": {"f": front}}
+    ref = tmp_path / "ref.json"
+    ref.write_text(json.dumps({"episodes": 5, "preview_seconds": 0.0, "roads": dict.fromkeys(heldout.ROADS, road)}))
+    out = tmp_path / "out.json"
+    assert heldout.main(["ppo-residual", "--episodes", "5", "--reference", str(ref), "--out", str(out)]) == 0
+    for r in json.loads(out.read_text())["roads"].values():
+        m = r["models"]["ppo-residual"]
+        assert m["vs_passive"] == pytest.approx(m["rms_acc"] / 2.0 - 1.0)
+        assert m["front_rms"] == pytest.approx(1.0 - m["peak_rsd"])
+        assert r["fronts"] == {"f": front}
+    ref.write_text(json.dumps({"episodes": 20, "preview_seconds": 0.0, "roads": {}}))
+    with pytest.raises(SystemExit, match="scored with episodes 20"):
+        heldout.main(["ppo-residual", "--episodes", "5", "--reference", str(ref)])
