@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+import importlib.util
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 import pytest
@@ -28,3 +31,18 @@ def _private_oracle_cache(tmp_path_factory: pytest.TempPathFactory) -> Iterator[
     mp.setenv("SUSP_GYM_CACHE", str(tmp_path_factory.mktemp("susp-gym-cache")))
     yield
     mp.undo()
+
+
+@pytest.fixture
+def benchmark_script() -> Callable[[str], ModuleType]:
+    """Load ``benchmarks/<name>.py`` (a script, not a package) as a module."""
+
+    def load(name: str) -> ModuleType:
+        path = Path(__file__).resolve().parents[1] / "benchmarks" / f"{name}.py"
+        spec = importlib.util.spec_from_file_location(name, path)
+        assert spec is not None and spec.loader is not None
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return module
+
+    return load

@@ -275,15 +275,9 @@ def test_episode_steps_gives_the_full_road_at_another_dt():
     assert len(rewards) == 3000
 
 
-def test_reward_cap_benchmark_counts_the_capped_steps():
+def test_reward_cap_benchmark_counts_the_capped_steps(benchmark_script):
     """benchmarks/reward_cap.py: none at zero weights, more with larger weights, nearly all with huge ones."""
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "reward_cap.py"
-    spec = importlib.util.spec_from_file_location("reward_cap", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = benchmark_script("reward_cap")
     road = {"road": "iso8608-C", "speed": 20.0, "episode_seconds": 3.0}
     zero = {"acc": 0.0, "rtf": 0.0, "force": 0.0, "limit": 0.0}
     share, mean = module.capped_share("passive", {**road, "reward_weights": zero}, range(1000, 1001))

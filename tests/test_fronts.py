@@ -192,20 +192,9 @@ def test_front_needs_a_road_known_in_advance(tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
-def _heldout_module():
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "benchmarks" / "heldout.py"
-    spec = importlib.util.spec_from_file_location("heldout", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_heldout_scores_against_the_reference_rows_it_is_given(tmp_path, capsys):
+def test_heldout_scores_against_the_reference_rows_it_is_given(tmp_path, benchmark_script):
     """benchmarks/heldout.py --reference: the model is scored, the passive and front rows are the file's."""
-    heldout = _heldout_module()
+    heldout = benchmark_script("heldout")
     row = {"rms_acc": 1.0, "peak_acc": 1.0, "max_peak_acc": 1.0, "peak_rsd": 0.1, "max_peak_rsd": 0.1}
     row |= {"max_peak_rtf": 0.1, "rms_force_rate": 0.0, "failures": 0}
     # A made-up front: RMS 1.0 at peak RSD 0 falling to 0.0 at 1, so the model's front RMS is 1 - its peak RSD.
