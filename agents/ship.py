@@ -26,7 +26,10 @@ import numpy as np
 from agents.agent import CONFIG_NAME, TRAINED_DIR, Agent, load_agent
 from agents.policy_file import write_policy_file
 
-REPORT_KEYS = ("rms_acc", "peak_acc", "peak_rsd", "peak_rtf", "rms_rtf", "rms_force", "return", "failure_rate")
+REPORT_KEYS = (
+    "rms_acc", "peak_acc", "peak_rsd", "peak_rtf", "rms_rtf", "rms_force", "return", "failure_rate",
+    "max_peak_rsd", "max_peak_rtf",
+)  # fmt: skip
 
 
 def write_agent_file(agent: Agent, dst: Path, algo: str, hyperparams: dict[str, Any], name: str) -> None:
@@ -81,7 +84,6 @@ def ship(
     res = evaluate(name, lambda env: load_agent(dst, env), env_kwargs=score_kwargs, episodes=episodes, seed=0)
     evaluation = {k: res.summary[k] for k in REPORT_KEYS}
     evaluation.update({f"{k}_std": res.summary[f"{k}_std"] for k in REPORT_KEYS if f"{k}_std" in res.summary})
-    evaluation.update({k: res.summary[k] for k in ("max_peak_rsd", "max_peak_rtf")})
     evaluation["episodes"] = episodes
     evaluation["env_kwargs"] = score_kwargs
     evaluation["seeds"] = f"0..{episodes - 1}"

@@ -47,8 +47,8 @@ class FrontPoint:
     Attributes:
         label: Name in tables and legends, e.g. ``"lqr q1=100"``.
         knob: The knob's value (``None`` for a single point).
-        summary: Means (and ``<key>_std``) over episodes, as in a table row, plus ``worst_peak_rsd`` and
-            ``worst_peak_rtf`` (the largest over episodes) and ``admissible``.
+        summary: Means (and ``<key>_std``) over episodes, as in a table row, with ``max_peak_rsd`` and
+            ``max_peak_rtf`` (the largest over episodes, :func:`susp_gym.metrics.aggregate`), plus ``admissible``.
     """
 
     label: str
@@ -92,8 +92,6 @@ class Front:
 def point_from_result(result: EvaluationResult, knob: float | None = None) -> FrontPoint:
     """A point from an evaluation: its summary, the worst episode's peaks and whether it is admissible."""
     summary = {k: float(v) for k, v in result.summary.items() if isinstance(v, (int, float))}
-    summary["worst_peak_rsd"] = summary["max_peak_rsd"]  # the names fronts.json has always had
-    summary["worst_peak_rtf"] = summary["max_peak_rtf"]
     summary["admissible"] = within_limits(result.episodes)
     return FrontPoint(label=result.name, knob=knob, summary=summary)
 
@@ -155,8 +153,8 @@ def oracle_front(results: Sequence[Any], note: str = "") -> Front:
     front = Front(name=ORACLE, kind="oracle", knob_name="peak RSD bound", note=note)
     for res in sorted(results, key=lambda r: r.max_rsd):
         summary = {k: float(v) for k, v in res.metrics.items() if isinstance(v, (int, float, bool))}
-        summary["worst_peak_rsd"] = summary["peak_rsd"]
-        summary["worst_peak_rtf"] = summary["peak_rtf"]
+        summary["max_peak_rsd"] = summary["peak_rsd"]  # one deterministic episode
+        summary["max_peak_rtf"] = summary["peak_rtf"]
         summary["admissible"] = bool(res.converged)
         summary["solve_seconds"] = float(res.solve_time)
         front.points.append(
@@ -288,7 +286,7 @@ def format_fronts(fronts: Sequence[Front]) -> str:
             mark = "" if p.admissible else "  ✗ " + _why(s)
             lines.append(
                 f"{p.label:<26}{s['rms_acc']:>10.4f}{s['peak_acc']:>11.4f}{s['peak_rsd']:>10.3f}"
-                f"{s['worst_peak_rsd']:>11.3f}{s['peak_rtf']:>10.3f}{s.get('peak_force', math.nan):>12.0f}"
+                f"{s['max_peak_rsd']:>11.3f}{s['peak_rtf']:>10.3f}{s.get('peak_force', math.nan):>12.0f}"
                 f"{('-' if not math.isfinite(g) else f'{g:.2f}'):>8}{mark}"
             )
             if front.kind == "oracle" and "solve_seconds" in s:
@@ -301,9 +299,9 @@ def format_fronts(fronts: Sequence[Front]) -> str:
 def _why(s: Mapping[str, float]) -> str:
     if s.get("failure_rate", 0.0) > 0:
         return f"failed in {s['failure_rate']:.0%} of episodes"
-    if s.get("worst_peak_rtf", 0.0) >= 1:
+    if s.get("max_peak_rtf", 0.0) >= 1:
         return "tire lifts (RTF >= 1)"
-    if s.get("worst_peak_rsd", 0.0) >= 1:
+    if s.get("max_peak_rsd", 0.0) >= 1:
         return "travel used up (RSD >= 1)"
     return "not converged"
 

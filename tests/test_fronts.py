@@ -58,7 +58,7 @@ def test_every_family_member_is_the_evaluation_of_its_controller():
     assert point.knob == 100.0
     for key in ("rms_acc", "peak_rsd", "peak_rtf", "peak_acc"):
         assert point.summary[key] == ref.summary[key]
-    assert point.summary["worst_peak_rsd"] == max(r["peak_rsd"] for r in ref.episodes)
+    assert point.summary["max_peak_rsd"] == max(r["peak_rsd"] for r in ref.episodes)
     assert point.admissible
 
 
@@ -138,9 +138,9 @@ def _summary(rms, rsd, rtf, failure):
         "rms_acc": rms,
         "peak_acc": 3 * rms,
         "peak_rsd": rsd,
-        "worst_peak_rsd": rsd,
+        "max_peak_rsd": rsd,
         "peak_rtf": rtf,
-        "worst_peak_rtf": rtf,
+        "max_peak_rtf": rtf,
         "peak_force": 100.0,
         "failure_rate": failure,
         "admissible": failure == 0 and rsd < 1 and rtf < 1,

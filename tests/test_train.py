@@ -435,7 +435,8 @@ def test_training_envs_start_from_the_runs_own_seeds_not_the_models(algo: str, n
         return features(obs)
 
     for i in range(n_envs):
-        np.testing.assert_allclose(x[i], driven(train.TRAIN_SEED_BASE + 2 * 1000 + i), rtol=1e-5, atol=1e-7)
+        own = train.TRAIN_SEED_BASE + train.SEED_STRIDE * 2 + i
+        np.testing.assert_allclose(x[i], driven(own), rtol=1e-5, atol=1e-7)
         assert not np.allclose(x[i], driven(2 + i))  # SB3's seeds give other roads and noise: the test can fail
 
 
