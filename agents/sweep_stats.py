@@ -1,8 +1,8 @@
 """Statistics of a sweep over seeds: ``sweep.json``, the printed table and ``learning_curves.png``.
 
 For each configuration, over its seeds, each held-out metric of the selected
-models gets its mean, its interquartile mean (IQM) with a 95 % stratified-bootstrap
-confidence interval (``rliable``), and its worst seed. A seed *fails* when its
+models gets its mean, its interquartile mean (IQM) with a 95 % bootstrap
+confidence interval (the IQM is ``rliable``'s), and its worst seed. A seed *fails* when its
 trial errored or its selected model left the limits on a held-out episode
 (:func:`susp_gym.metrics.within_limits`). ``docs/SWEEPS.md`` says how to read them.
 """
@@ -10,7 +10,6 @@ trial errored or its selected model left the limits on a held-out episode
 from __future__ import annotations
 
 import json
-import warnings
 from pathlib import Path
 from typing import Any
 
@@ -21,24 +20,26 @@ METRICS = ("rms_acc", "peak_acc", "peak_rsd", "max_peak_rsd", "peak_rtf", "max_p
 
 
 def interval_estimates(values: np.ndarray, reps: int, seed: int = 0) -> dict[str, Any]:
-    """IQM and mean of per-seed values with 95 % stratified-bootstrap CIs (rliable; one task, the seeds as runs)."""
-    from rliable import library as rly
-    from rliable import metrics as rm
+    """IQM and mean of per-seed values with 95 % percentile-bootstrap CIs over the seeds, reproducible from ``seed``.
 
-    scores = np.asarray(values, dtype=float).reshape(-1, 1)
-    with warnings.catch_warnings():  # arch deprecates the random_state that rliable passes on
-        warnings.simplefilter("ignore", FutureWarning)
-        point, interval = rly.get_interval_estimates(
-            {"x": scores},
-            lambda x: np.array([rm.aggregate_iqm(x), float(np.mean(x))]),
-            reps=reps,
-            random_state=np.random.RandomState(seed),
-        )
+    The IQM is rliable's ``aggregate_iqm``, the 25 % trimmed mean. The resampling is done here with a seeded
+    generator because rliable's ``StratifiedBootstrap`` draws its indices from numpy's global random state
+    whatever ``random_state`` it is given, so its intervals changed from one process to the next. With one
+    task the stratified bootstrap is this one: ``reps`` resamples of the seeds with replacement, and the 2.5
+    and 97.5 percentiles of each statistic over them.
+    """
+    from rliable import metrics as rm
+    from scipy.stats import trim_mean
+
+    scores = np.asarray(values, dtype=float).ravel()
+    boot = scores[np.random.default_rng(seed).integers(0, scores.size, size=(reps, scores.size))]
+    iqm = trim_mean(boot, 0.25, axis=1)  # aggregate_iqm of each resample
+    lo, hi = 2.5, 97.5
     return {
-        "iqm": float(point["x"][0]),
-        "iqm_ci95": [float(interval["x"][0, 0]), float(interval["x"][1, 0])],
-        "mean": float(point["x"][1]),
-        "mean_ci95": [float(interval["x"][0, 1]), float(interval["x"][1, 1])],
+        "iqm": float(rm.aggregate_iqm(scores)),
+        "iqm_ci95": [float(np.percentile(iqm, lo)), float(np.percentile(iqm, hi))],
+        "mean": float(scores.mean()),
+        "mean_ci95": [float(np.percentile(boot.mean(axis=1), lo)), float(np.percentile(boot.mean(axis=1), hi))],
     }
 
 

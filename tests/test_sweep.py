@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from agents import sweep
-from agents.sweep_stats import config_statistics, front_points, learning_curves, write_statistics
+from agents.sweep_stats import config_statistics, front_points, interval_estimates, learning_curves, write_statistics
 
 ROOT = Path(__file__).resolve().parents[1]
 # 300 steps of SAC with an early first update, one evaluation episode, a short held-out score.
@@ -149,6 +149,20 @@ def test_statistics_over_seeds_iqm_ci_worst_and_failures() -> None:
     assert "boom" in next(iter(cfg["errors"].values()))
     points = front_points(trials, results, [cfg])
     assert len(points) == 5 + 1 and points[-1]["seed"] is None
+
+
+def test_confidence_intervals_depend_on_their_seed_only() -> None:
+    """The bootstrap draws from its own seeded generator: numpy's global state (which rliable's uses) is ignored."""
+    vals = np.array([0.3, 1.2, 0.7, 2.5, 0.9, 1.6, 0.4, 1.1])
+    np.random.seed(1)
+    first = interval_estimates(vals, reps=200)
+    np.random.seed(2)
+    assert interval_estimates(vals, reps=200) == first
+    assert interval_estimates(vals, reps=200, seed=1) != first  # another seed, other resamples
+    lo, hi = first["iqm_ci95"]
+    assert vals.min() <= lo <= first["iqm"] <= hi <= vals.max()
+    # Two values: the resamples' IQM (nothing trimmed) spans both, so the 95 % interval is the pair itself.
+    assert interval_estimates(np.array([1.0, 2.0]), reps=2000)["iqm_ci95"] == [1.0, 2.0]
 
 
 def test_an_interrupted_sweeps_missing_trials_are_unfinished_not_failed() -> None:
