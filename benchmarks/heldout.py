@@ -24,8 +24,9 @@ right of it a lower bound. With ``--preview-seconds S`` every road gives the
 S-second road preview (``preview_seconds``), which agents trained with it
 need; the fronts stay those without preview (the classical laws ignore it), and
 ``mpc-preview`` with the same preview is scored beside them as the classical
-law that uses it. Over the models (one per training seed) it prints
-the IQM of each figure with a 95 % bootstrap CI (rliable) and the worst model
+law that uses it. Each row also counts the episodes whose tire lifted
+(peak |RTF| >= 1, eq. 24 of the paper). Over the models (one per training seed) it prints
+the IQM of each figure with a 95 % bootstrap CI (``agents.sweep_stats.interval_estimates``) and the worst model
 (over the ``--sweep`` trials when a sweep is given, the others being reference
 rows).
 The robustness suite is a separate command (docs/RL.md):
@@ -88,10 +89,18 @@ def summary_of(res: Any) -> dict[str, Any]:
         "max_peak_acc": s["max_peak_acc"],
         "peak_rsd": s["peak_rsd"],
         "max_peak_rsd": s["max_peak_rsd"],
+        "peak_rtf": s["peak_rtf"],
         "max_peak_rtf": s["max_peak_rtf"],
+        # |RTF| >= 1: the tire's dynamic load reaches its static load and it lifts (eq. 24)
+        "tire_lifted": int(sum(r["peak_rtf"] >= 1.0 for r in res.episodes)),
         "rms_force_rate": s["rms_force_rate"],
         "failures": sum(bool(r["failed"]) for r in res.episodes),
     }
+
+
+def _opt(row: dict[str, Any], key: str, fmt: str) -> str:
+    """A figure of a row, or "?" for a key that a reference run from before it was added does not hold."""
+    return format(row[key], fmt) if key in row else "?"
 
 
 def read_reference(path: Path, episodes: int, preview_seconds: float) -> dict[str, Any]:
@@ -209,16 +218,17 @@ def main(argv: list[str] | None = None) -> int:
         }
         print(f"\n## {road} (seeds 0-{args.episodes - 1})\n")
         print(
-            "| policy | rms_acc | vs passive | vs best front | peak_acc (max) | peak RSD (max) | max RTF "
-            "| force rate kN/s | failures |"
+            "| policy | rms_acc | vs passive | vs best front | peak_acc (max) | peak RSD (max) | peak RTF (max) "
+            "| tire lifted | force rate kN/s | failures |"
         )
-        print("|---|---|---|---|---|---|---|---|---|")
+        print("|---|---|---|---|---|---|---|---|---|---|")
         for label, r in [("passive", passive), *defaults.items(), *reference.items(), *rows.items()]:
             vp = "-" if label == "passive" else f"{r['rms_acc'] / passive['rms_acc'] - 1:+.1%}"
             vf = f"{r['vs_front']:.3f}{r['front_side']}" if "vs_front" in r else "-"
             print(
                 f"| {label} | {r['rms_acc']:.4f} | {vp} | {vf} | {r['peak_acc']:.3f} ({r['max_peak_acc']:.3f}) "
-                f"| {r['peak_rsd']:.3f} ({r['max_peak_rsd']:.3f}) | {r['max_peak_rtf']:.3f} "
+                f"| {r['peak_rsd']:.3f} ({r['max_peak_rsd']:.3f}) "
+                f"| {_opt(r, 'peak_rtf', '.3f')} ({r['max_peak_rtf']:.3f}) | {_opt(r, 'tire_lifted', 'd')} "
                 f"| {r['rms_force_rate'] / 1e3:.1f} | {r['failures']} |"
             )
         for key, st in stats.items():

@@ -199,6 +199,21 @@ def within_limits(rows: Sequence[dict[str, float]]) -> bool:
     return all(not r["failed"] and r["peak_rsd"] < 1 and r["peak_rtf"] < 1 for r in rows)
 
 
+def selection_row(rows: Sequence[dict[str, float]]) -> dict[str, Any]:
+    """The selection figures of one model's selection episodes (``episode_metrics`` rows), as train.py logs them.
+
+    ``within_limits`` (all of them within), ``outside_limits`` (how many not) and ``rms_acc_completed``, the
+    mean rms_acc over the episodes that ran to the end (infinity if none did): a failed episode's figures
+    include the step it diverged in. With :func:`aggregate`'s ``failure_rate`` they make :func:`selection_key`.
+    """
+    completed = [r["rms_acc"] for r in rows if not r["failed"]]
+    return {
+        "within_limits": within_limits(rows),
+        "outside_limits": sum(not within_limits([r]) for r in rows),
+        "rms_acc_completed": float(np.mean(completed)) if completed else math.inf,
+    }
+
+
 def selection_key(row: dict[str, Any]) -> tuple[float, float, float]:
     """What train.py's best model minimises, in order: the share of selection episodes that ended early, the
     episodes outside the limits, and the mean rms_acc over the episodes that ran to the end.
@@ -209,7 +224,8 @@ def selection_key(row: dict[str, Any]) -> tuple[float, float, float]:
     ``outside_limits`` was recorded count 0 if all were within the limits, else infinity.
     """
     outside = row.get("outside_limits", 0 if row.get("within_limits") else math.inf)
-    return float(row.get("failure_rate", 0.0)), float(outside), float(row.get("rms_acc_completed", row["rms_acc"]))
+    rms = row["rms_acc_completed"] if "rms_acc_completed" in row else row["rms_acc"]
+    return float(row.get("failure_rate", 0.0)), float(outside), float(rms)
 
 
 def aggregate(rows: list[dict[str, float]]) -> dict[str, float]:

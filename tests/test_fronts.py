@@ -208,6 +208,9 @@ def test_heldout_scores_against_the_reference_rows_it_is_given(tmp_path, benchma
         m = r["models"]["ppo-residual"]
         assert m["vs_passive"] == pytest.approx(m["rms_acc"] / 2.0 - 1.0)
         assert m["front_rms"] == pytest.approx(1.0 - m["peak_rsd"])
+        # The episodes whose tire lifted: some exactly when the worst episode's peak |RTF| reaches 1.
+        assert 0 <= m["tire_lifted"] <= 5 and (m["tire_lifted"] > 0) == (m["max_peak_rtf"] >= 1.0)
+        assert m["peak_rtf"] <= m["max_peak_rtf"]
         assert r["fronts"] == {"f": front}
     ref.write_text(json.dumps({"episodes": 20, "preview_seconds": 0.0, "roads": {}}))
     with pytest.raises(SystemExit, match="scored with episodes 20"):

@@ -515,3 +515,38 @@ def test_the_best_model_ends_fewest_episodes_early_then_leaves_the_limits_least_
     ends_early = {"rms_acc": 0.70, "rms_acc_completed": 0.481, "outside_limits": 2, "failure_rate": 0.2}
     completes = {"rms_acc": 0.59, "rms_acc_completed": 0.516, "outside_limits": 2, "failure_rate": 0.1}
     assert min([ends_early, completes], key=selection_key) is completes
+
+
+def _episode(rms: float, failed: bool = False, peak_rtf: float = 0.5) -> dict[str, float]:
+    return {"rms_acc": rms, "failed": failed, "peak_rsd": 0.2, "peak_rtf": peak_rtf}
+
+
+def test_selection_check_compares_models_on_the_episodes_all_of_them_completed(benchmark_script, tmp_path) -> None:
+    """benchmarks/selection_check.py: train.py's selection figures, the common-episode mean, and the rank test."""
+    from susp_gym.metrics import selection_key
+
+    check = benchmark_script("selection_check")
+    episodes = {
+        "a": [_episode(1.0), _episode(9.0, failed=True), _episode(2.0)],
+        "b": [_episode(3.0), _episode(1.0), _episode(9.0, failed=True)],
+        "c": [_episode(2.0, peak_rtf=1.2), _episode(2.0), _episode(2.0)],
+    }
+    rows = check.figures(episodes)
+    # Only episode 0 was completed by every model: the common mean is that episode's rms_acc.
+    assert [rows[m]["rms_acc_common"] for m in "abc"] == [1.0, 3.0, 2.0]
+    assert [rows[m]["rms_acc_completed"] for m in "abc"] == [1.5, 2.0, 2.0]
+    assert [rows[m]["outside_limits"] for m in "abc"] == [1, 1, 1]  # c's tire lifted on one episode
+    assert rows["c"]["key"] == [0.0, 1.0, 2.0] == list(selection_key(rows["c"]))
+    # Held-out scores in the common mean's order: rank correlation +1 for it.
+    corr = check.rank_correlations(rows, {"a": {"r": 0.8}, "b": {"r": 1.2}, "c": {"r": 1.0}})
+    assert corr["rms_acc_common / r"]["rho"] == pytest.approx(1.0)
+    assert corr["outside_limits / r"] is None  # the same for every model: it ranks nothing
+    with pytest.raises(ValueError, match="same selection episodes"):
+        check.figures({"a": episodes["a"], "b": episodes["b"][:2]})
+    out = tmp_path / "sel.json"
+    argv = ["ppo-residual", "sac-residual", "--episodes", "2", "--env-kwargs", '{"road": "mix"}', "--out", str(out)]
+    assert check.main(argv) == 0
+    written = json.loads(out.read_text())
+    assert written["seeds"] == [1000, 1001] and set(written["models"]) == {"ppo-residual", "sac-residual"}
+    with pytest.raises(SystemExit):
+        check.main(["--sweep", str(tmp_path), "--heldout", "a.json", "--heldout", "b.json", "--env-kwargs", "{}"])

@@ -297,7 +297,7 @@ def make_callbacks(cfg: TrainConfig, run_dir: Path, progress: bool) -> list[Any]
 
     from agents.agent import Agent
     from susp_gym.evaluation import run_episodes
-    from susp_gym.metrics import aggregate, episode_metrics, selection_key, within_limits
+    from susp_gym.metrics import aggregate, episode_metrics, selection_key, selection_row
 
     class EvalMetricsCallback(BaseCallback):
         """Every ``eval_freq`` env steps: score the deterministic policy on held-out seeds of the selection env.
@@ -351,20 +351,10 @@ def make_callbacks(cfg: TrainConfig, run_dir: Path, progress: bool) -> list[Any]
                 for t in run_episodes(agent.with_env, seeds, selection_env_kwargs(cfg), env_id=ENV_ID)
             ]
             s = aggregate(rows)
-            within = within_limits(rows)
-            outside = sum(not within_limits([r]) for r in rows)  # episodes outside the limits
             keys = (*EVAL_KEYS, "max_peak_rsd", "max_peak_rtf")
             for k in keys:
                 self.logger.record(f"eval/{k}", s[k])
-            completed = [r["rms_acc"] for r in rows if not r["failed"]]
-            row = {
-                "timesteps": self.num_timesteps,
-                **{k: s[k] for k in keys},
-                "within_limits": within,
-                "outside_limits": outside,
-                # A failed episode's figures include the step it diverged in: rank on the completed ones.
-                "rms_acc_completed": float(np.mean(completed)) if completed else math.inf,
-            }
+            row = {"timesteps": self.num_timesteps, **{k: s[k] for k in keys}, **selection_row(rows)}
             rows = [r for r in read_evaluations(self.log_path) if r["timesteps"] < self.num_timesteps]
             atomic_write_text(self.log_path, "".join(json.dumps(r) + "\n" for r in [*rows, row]))
             best = selection_key(row) < self.best
