@@ -51,6 +51,7 @@ from agents.policy_file import (
 
 TRAINED_DIR = Path(__file__).resolve().parent / "trained"
 CONFIG_NAME = "config.json"  # written by train.py in the run directory
+EVALUATED_DIR = "evaluated"  # train.py --keep-evaluated: RUN_DIR/evaluated/<steps>.zip, every evaluated model
 NORMALIZE_NAME = "vecnormalize.pkl"  # VecNormalize's own pickle: read only when trusted
 
 
@@ -183,8 +184,14 @@ def shipped_agents() -> list[str]:
 
 
 def read_training_record(model_path: Path) -> dict[str, Any]:
-    """The run configuration next to a model: ``<model>.json`` (shipped) or the run's ``config.json``."""
-    for cand in (model_path.with_suffix(".json"), model_path.parent / CONFIG_NAME):
+    """The run configuration next to a model: ``<model>.json`` (shipped) or the run's ``config.json``.
+
+    A model kept by ``train.py --keep-evaluated`` (``RUN_DIR/evaluated/<steps>.zip``) has its run's one level up.
+    """
+    cands = [model_path.with_suffix(".json"), model_path.parent / CONFIG_NAME]
+    if model_path.parent.name == EVALUATED_DIR:
+        cands.append(model_path.parent.parent / CONFIG_NAME)
+    for cand in cands:
         if cand.is_file():
             return json.loads(cand.read_text())
     return {}

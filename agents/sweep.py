@@ -157,6 +157,8 @@ def train_argv(trial: dict[str, Any], settings: dict[str, Any], run_dir: Path) -
         argv += ["--env-kwargs", json.dumps(trial["env_kwargs"])]
     if settings.get("eval_env_kwargs") is not None:  # the selection env; absent (older sweeps): the training env
         argv += ["--eval-env-kwargs", json.dumps(settings["eval_env_kwargs"])]
+    if settings.get("keep_evaluated"):
+        argv.append("--keep-evaluated")
     for key, value in trial["hyperparams"].items():
         argv += ["-p", f"{key}={json.dumps(value)}"]
     return argv
@@ -490,6 +492,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--score-episodes", type=int, default=10, help="held-out episodes per selected model (default 10)")
     p.add_argument("--checkpoint-freq", type=int, default=None, help="steps between checkpoints (default eval-freq)")
     p.add_argument("--torch-threads", type=int, default=1, help="torch threads per trial (default 1)")
+    p.add_argument(
+        "--keep-evaluated", action="store_true", help="train.py --keep-evaluated: keep every evaluated model"
+    )
     p.add_argument("--cpus-per-trial", type=int, default=None, help="CPUs Ray reserves per trial (default: threads)")
     p.add_argument("--max-concurrent", type=int, default=0, help="most trials at once (default: as CPUs allow)")
     p.add_argument("--num-cpus", type=int, default=None, help="CPUs of the local Ray instance (default: all)")
@@ -539,6 +544,7 @@ def plan(args: argparse.Namespace) -> tuple[Path, dict[str, Any]]:
         "torch_threads": args.torch_threads,
         "cpus_per_trial": args.cpus_per_trial or args.torch_threads,
         "eval_env_kwargs": eval_env_kwargs,
+        "keep_evaluated": args.keep_evaluated,
     }
     validate(trials, settings)
     out = args.out or Path("sweeps") / datetime.now(timezone.utc).strftime("%Y%m%d-%H%M%S")

@@ -5,13 +5,16 @@
     python benchmarks/heldout.py sac ppo --episodes 20 --out heldout.json          # shipped agents by name
     python benchmarks/heldout.py --sweep sweeps/ppo-preview --preview-seconds 0.5  # agents that see the road ahead
     python benchmarks/heldout.py runs/c/best_model.zip --reference heldout.json    # its classical rows, not re-scored
+    python benchmarks/heldout.py --sweep sweeps/a --road '{"road": "iso8608-B", "speed": 30}'  # other roads
 
 Scoring, as in docs/RL.md's held-out protocol (no training or selection seed is
 used here):
 
 * the paper road, noise seeds ``0 .. episodes - 1``;
 * ISO 8608 class C at 20 m/s, road seeds ``0 .. episodes - 1`` (a new
-  realisation per seed).
+  realisation per seed);
+* or, with ``--road`` (repeatable), the roads given as env kwargs instead, on
+  the same seeds.
 
 On each road the script scores passive and the classical families without
 preview (``lqr``, ``dlqr`` and ``mpc`` over their knob values, the same evaluation path
@@ -103,7 +106,35 @@ def _opt(row: dict[str, Any], key: str, fmt: str) -> str:
     return format(row[key], fmt) if key in row else "?"
 
 
-def read_reference(path: Path, episodes: int, preview_seconds: float) -> dict[str, Any]:
+def road_label(env_kwargs: dict[str, Any]) -> str:
+    """A scoring road's name in the tables and the JSON: the road, its speed and any other option."""
+    label = str(env_kwargs.get("road", "paper"))
+    if "speed" in env_kwargs:
+        label += f" {env_kwargs['speed']:g} m/s"
+    rest = {k: v for k, v in env_kwargs.items() if k not in ("road", "speed")}
+    return f"{label} {json.dumps(rest, sort_keys=True)}" if rest else label
+
+
+def parse_roads(texts: list[str] | None) -> dict[str, dict[str, Any]]:
+    """The ``--road`` options (JSON env kwargs, checked by the env), or the protocol's two roads."""
+    from susp_gym.cli.train import check_env_kwargs
+    from susp_gym.validation import parse_json_object
+
+    if not texts:
+        return ROADS
+    roads = {}
+    for text in texts:
+        kwargs = parse_json_object("--road", text, '{"road": "iso8608-B", "speed": 30}')
+        if "preview_seconds" in kwargs:
+            raise ValueError("--road: give the preview with --preview-seconds, which every road then has")
+        check_env_kwargs("--road", kwargs)
+        roads[road_label(kwargs)] = kwargs
+    return roads
+
+
+def read_reference(
+    path: Path, episodes: int, preview_seconds: float, roads: dict[str, dict[str, Any]]
+) -> dict[str, Any]:
     """The reference rows of an earlier run (JSON only), checked to be for the same seeds, preview and roads."""
     try:
         earlier = json.loads(path.read_text())
@@ -117,7 +148,7 @@ def read_reference(path: Path, episodes: int, preview_seconds: float) -> dict[st
             f"--reference {path} was scored with episodes {got[0]}, preview_seconds {got[1]}; this run asks for "
             f"episodes {episodes}, preview_seconds {preview_seconds}: give the same, or no --reference"
         )
-    missing = [r for r in ROADS if r not in earlier["roads"]]
+    missing = [r for r in roads if r not in earlier["roads"]]
     if missing:
         raise SystemExit(f"--reference {path} has no rows for road(s) {missing}")
     return earlier
@@ -147,6 +178,13 @@ def main(argv: list[str] | None = None) -> int:
         "--preview-seconds", type=float, default=0.0, help="the road preview every road gives, s (default 0: none)"
     )
     parser.add_argument(
+        "--road",
+        action="append",
+        default=None,
+        metavar="JSON",
+        help="a scoring road as env kwargs, repeatable (default: the paper road and ISO 8608 C at 20 m/s)",
+    )
+    parser.add_argument(
         "--reference",
         type=Path,
         default=None,
@@ -159,6 +197,10 @@ def main(argv: list[str] | None = None) -> int:
     if not 0 <= args.preview_seconds <= 2:
         parser.error(f"--preview-seconds must be in [0, 2] s, got {args.preview_seconds:g}")
     preview = {"preview_seconds": args.preview_seconds} if args.preview_seconds > 0 else {}
+    try:
+        roads = parse_roads(args.road)
+    except ValueError as exc:
+        parser.error(str(exc))
 
     import susp_gym  # noqa: F401  (registers the env)
     from agents.sweep_stats import interval_estimates
@@ -167,10 +209,10 @@ def main(argv: list[str] | None = None) -> int:
     from susp_gym.fronts import family_front
 
     models, sweep_models = models_of(args)
-    earlier = read_reference(args.reference, args.episodes, args.preview_seconds) if args.reference else None
+    earlier = read_reference(args.reference, args.episodes, args.preview_seconds, roads) if args.reference else None
     t0 = time.perf_counter()
     out: dict[str, Any] = {"episodes": args.episodes, "preview_seconds": args.preview_seconds, "roads": {}}
-    for road, road_kwargs in ROADS.items():
+    for road, road_kwargs in roads.items():
         env_kwargs = {**road_kwargs, **preview}
         if earlier is not None:
             old = earlier["roads"][road]

@@ -4,8 +4,9 @@
         --env-kwargs '{"road": "mix", "road_options": {...}, "preview_seconds": 0.5}' \\
         --heldout a.json --heldout b.json
 
-Every model (each ``--sweep`` trial's best model, and any model named after the
-options) runs the same selection episodes (reset seeds ``--seed`` ..
+Every model (each ``--sweep`` trial's best model, with ``--evaluated`` also every
+model a run kept with ``train.py --keep-evaluated``, labelled ``run@steps``, and
+any model named after the options) runs the same selection episodes (reset seeds ``--seed`` ..
 ``--seed + episodes - 1``, 1000 by default: train.py's selection seeds, never a
 scoring seed) and gets train.py's selection figures
 (:func:`susp_gym.metrics.selection_row`, :func:`susp_gym.metrics.selection_key`),
@@ -89,6 +90,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--heldout", type=Path, action="append", default=[], help="heldout.py --out JSON of the --sweep at this place"
     )
+    parser.add_argument(
+        "--evaluated", action="store_true", help="also every model the runs kept (train.py --keep-evaluated)"
+    )
     parser.add_argument("--env-kwargs", required=True, help="the selection env: a JSON object passed to gym.make")
     parser.add_argument("--episodes", type=int, default=50, help="selection episodes per model (default 50)")
     parser.add_argument("--seed", type=int, default=1000, help="the first selection seed (default 1000)")
@@ -112,6 +116,9 @@ def main(argv: list[str] | None = None) -> int:
         for run in runs:
             label = f"{sweep.name}/{run.name}"
             models[label] = str(run / "best_model.zip")
+            if args.evaluated:
+                for kept in sorted((run / "evaluated").glob("*.zip")):
+                    models[f"{label}@{int(kept.stem)}"] = str(kept)
             if scored:
                 heldout[label] = {road: r["models"][run.name]["vs_front"] for road, r in scored.items()}
     if not models:

@@ -215,3 +215,17 @@ def test_heldout_scores_against_the_reference_rows_it_is_given(tmp_path, benchma
     ref.write_text(json.dumps({"episodes": 20, "preview_seconds": 0.0, "roads": {}}))
     with pytest.raises(SystemExit, match="scored with episodes 20"):
         heldout.main(["ppo-residual", "--episodes", "5", "--reference", str(ref)])
+    # --road: other scoring roads, labelled as the protocol's; the reference must hold them.
+    assert heldout.parse_roads(['{"road": "iso8608-C", "speed": 20}']) == {
+        "iso8608-C 20 m/s": {"road": "iso8608-C", "speed": 20}
+    }
+    assert list(heldout.parse_roads(['{"road": "bump", "road_options": {"height": 0.1}}'])) == [
+        'bump {"road_options": {"height": 0.1}}'
+    ]
+    with pytest.raises(ValueError, match="--road"):
+        heldout.parse_roads(['{"road": "nosuch"}'])
+    with pytest.raises(ValueError, match="--preview-seconds"):
+        heldout.parse_roads(['{"preview_seconds": 0.5}'])
+    ref.write_text(json.dumps({"episodes": 5, "preview_seconds": 0.0, "roads": dict.fromkeys(heldout.ROADS, road)}))
+    with pytest.raises(SystemExit, match="no rows for road"):
+        heldout.main(["ppo-residual", "--episodes", "5", "--reference", str(ref), "--road", '{"road": "iso8608-B"}'])

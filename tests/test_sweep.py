@@ -73,6 +73,11 @@ def test_grid_is_the_product_of_the_axes_for_each_algorithm_and_seed() -> None:
     argv = sweep.train_argv(t, {**settings, "eval_env_kwargs": {"road": "paper", "speed": 20.0}}, Path("r"))
     i = argv.index("--eval-env-kwargs")
     assert json.loads(argv[i + 1]) == {"road": "paper", "speed": 20.0}
+    assert "--keep-evaluated" not in argv
+    argv = sweep.train_argv(t, {**settings, "keep_evaluated": True}, Path("r"))
+    from susp_gym.cli import train
+
+    assert train.config_from_args(train.build_parser().parse_args(argv), argv).keep_evaluated
 
 
 @pytest.mark.parametrize(

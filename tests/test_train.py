@@ -550,3 +550,39 @@ def test_selection_check_compares_models_on_the_episodes_all_of_them_completed(b
     assert written["seeds"] == [1000, 1001] and set(written["models"]) == {"ppo-residual", "sac-residual"}
     with pytest.raises(SystemExit):
         check.main(["--sweep", str(tmp_path), "--heldout", "a.json", "--heldout", "b.json", "--env-kwargs", "{}"])
+
+
+def test_keep_evaluated_keeps_the_model_each_evaluation_scored(
+    tmp_path: Path, capsys: pytest.CaptureFixture, benchmark_script
+) -> None:
+    """--keep-evaluated: evaluated/<steps>.zip is the model each evaluations.jsonl row scored; a resume trims them."""
+    from agents import load_agent
+    from susp_gym.cli import train
+    from susp_gym.evaluation import evaluate
+
+    env_kwargs = {"episode_seconds": 0.5}
+    run = tmp_path / "sweep" / "runs" / "r0"
+    args = ["--algo", "ppo", "--total-timesteps", "256", "--out", str(run), "--no-progress", "--eval-freq", "128"]
+    args += ["--eval-episodes", "2", *SHORT["ppo"], "-p", "residual=dlqr", "--env-kwargs", json.dumps(env_kwargs)]
+    proc = main_in_process([*args, "--keep-evaluated"], capsys)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rows = [json.loads(line) for line in (run / "evaluations.jsonl").read_text().splitlines()]
+    kept = sorted((run / "evaluated").glob("*.zip"))
+    assert [int(p.stem) for p in kept] == [r["timesteps"] for r in rows] == [0, 128, 256]
+    for path, row in zip(kept, rows, strict=True):
+        agent = load_agent(path)
+        res = evaluate("kept", agent.with_env, env_kwargs=env_kwargs, episodes=2, seed=train.EVAL_SEED_BASE)
+        assert res.summary["rms_acc"] == pytest.approx(row["rms_acc"], rel=1e-12)
+    assert rows[2]["rms_acc"] != rows[0]["rms_acc"]  # the models differ: each file is its own step's
+    # selection_check ranks them all on one set of episodes.
+    check = benchmark_script("selection_check")
+    out = tmp_path / "sel.json"
+    argv = ["--sweep", str(tmp_path / "sweep"), "--evaluated", "--episodes", "2", "--seed", str(train.EVAL_SEED_BASE)]
+    assert check.main([*argv, "--env-kwargs", json.dumps(env_kwargs), "--out", str(out)]) == 0
+    scored = json.loads(out.read_text())["models"]
+    assert set(scored) == {"sweep/r0", "sweep/r0@0", "sweep/r0@128", "sweep/r0@256"}
+    assert scored["sweep/r0@256"]["rms_acc_completed"] == pytest.approx(rows[2]["rms_acc"], rel=1e-12)
+    # Resuming from 128 steps drops the later rows and the models kept for them.
+    assert train.trim_evaluations(run, 128) == 1
+    assert [int(p.stem) for p in sorted((run / "evaluated").glob("*.zip"))] == [0, 128]
+    assert not (run / "evaluated" / f"{256:010d}.vecnormalize.json").exists()

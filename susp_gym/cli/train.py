@@ -15,7 +15,10 @@ logs (``tb/``), ``evaluations.jsonl`` (the shared metrics of
 :mod:`susp_gym.metrics` on held-out seeds of the selection env, ``--eval-env-kwargs``,
 by default the training env, every ``--eval-freq`` steps),
 ``best_model.zip``, ``last_model.zip``, the replay buffer (off-policy) and, if
-used, ``vecnormalize.json`` (the normalisation statistics as JSON).
+used, ``vecnormalize.json`` (the normalisation statistics as JSON). With
+``--keep-evaluated``, ``evaluated/<steps>.zip`` keeps the model of every
+evaluation, so that the models of a run, and of several runs, can be ranked on
+one set of episodes after training (``benchmarks/selection_check.py --evaluated``).
 
 Nothing is lost: the run directory is created exclusively (an existing one is
 refused; without ``--out`` a name taken in the same second gets a suffix), and
@@ -82,6 +85,7 @@ class TrainConfig:
     eval_episodes: int = 5
     torch_threads: int = 1
     checkpoint_freq: int = 0  # env steps between extra checkpoints (0: at the evaluations, the end and Ctrl-C only)
+    keep_evaluated: bool = False  # keep the model of every evaluation in RUN_DIR/evaluated/
     out: str = ""
     command: str = ""
 
@@ -117,6 +121,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--torch-threads", type=int, default=1, help="torch threads (1: the machine is shared)")
     p.add_argument(
         "--checkpoint-freq", type=int, default=0, help="env steps between checkpoints besides the evaluations (0: none)"
+    )
+    p.add_argument(
+        "--keep-evaluated",
+        action="store_true",
+        help="keep the model of every evaluation as RUN_DIR/evaluated/<steps>.zip (for ranking after training)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--resume", type=Path, default=None, help="continue the run in RUN_DIR from its last checkpoint")
@@ -188,6 +197,7 @@ def config_from_args(args: argparse.Namespace, argv: list[str]) -> TrainConfig:
         eval_episodes=args.eval_episodes,
         torch_threads=args.torch_threads,
         checkpoint_freq=args.checkpoint_freq,
+        keep_evaluated=args.keep_evaluated,
         command=" ".join(["python", "train.py", *argv]),
     )
 
@@ -361,6 +371,10 @@ def make_callbacks(cfg: TrainConfig, run_dir: Path, progress: bool) -> list[Any]
             if best:
                 self.best = selection_key(row)
                 save_model(self.model, run_dir / "best_model.zip", vn, run_dir / "best_model.vecnormalize.json")
+            if cfg.keep_evaluated:
+                keep = evaluated_path(run_dir, self.num_timesteps)
+                keep.parent.mkdir(exist_ok=True)
+                save_model(self.model, keep, vn, keep.with_name(f"{keep.stem}.vecnormalize.json"))
             save_last(self.model, run_dir)  # the checkpoint --resume continues from
             print(
                 f"eval @ {self.num_timesteps}: rms_acc {s['rms_acc']:.4f} peak_acc {s['peak_acc']:.3f} "
@@ -451,8 +465,24 @@ def save_last(model: Any, run_dir: Path) -> None:
     save_model(model, run_dir / "last_model.zip", vn, run_dir / NORMALIZE_JSON)
 
 
+def evaluated_path(run_dir: Path, timesteps: int) -> Path:
+    """Where ``--keep-evaluated`` keeps the model evaluated at ``timesteps`` (zero-padded: names sort as steps)."""
+    from agents.agent import EVALUATED_DIR
+
+    return run_dir / EVALUATED_DIR / f"{timesteps:010d}.zip"
+
+
 def trim_evaluations(run_dir: Path, timesteps: int) -> int:
-    """Drop evaluation rows after ``timesteps`` (the checkpoint resumed from) and repeated rows; returns how many."""
+    """Drop evaluation rows after ``timesteps`` (the checkpoint resumed from) and repeated rows; returns how many.
+
+    Models kept by ``--keep-evaluated`` after ``timesteps`` go too: the resumed run evaluates those steps again.
+    """
+    from agents.agent import EVALUATED_DIR
+
+    for kept_model in sorted((run_dir / EVALUATED_DIR).glob("*.zip")):
+        if kept_model.stem.isdigit() and int(kept_model.stem) > timesteps:
+            kept_model.unlink()
+            kept_model.with_name(f"{kept_model.stem}.vecnormalize.json").unlink(missing_ok=True)
     path = run_dir / "evaluations.jsonl"
     rows = read_evaluations(path)
     kept: dict[int, dict[str, Any]] = {}
