@@ -65,6 +65,11 @@ def figures(episodes: dict[str, list[dict[str, Any]]]) -> dict[str, dict[str, An
     return out
 
 
+def rank_key(row: dict[str, Any], rank: str) -> tuple[float, ...]:
+    """A model's place in the table: train.py's selection key, or ("common") ended early, then rms_acc common."""
+    return tuple(row["key"]) if rank == "key" else (row["failure_rate"], row["rms_acc_common"])
+
+
 def rank_correlations(rows: dict[str, dict[str, Any]], heldout: dict[str, dict[str, float]]) -> dict[str, Any]:
     """Spearman's rho (and its p-value) of each selection figure against each held-out road's ``vs_front``."""
     from scipy.stats import spearmanr
@@ -83,6 +88,18 @@ def rank_correlations(rows: dict[str, dict[str, Any]], heldout: dict[str, dict[s
     return out
 
 
+def read_heldout(path: Path, runs: list[str]) -> dict[str, Any]:
+    """The roads of a ``heldout.py --out`` file (JSON only), checked to score every run of its sweep."""
+    try:
+        roads = json.loads(path.read_text())["roads"]
+        missing = sorted({run for r in roads.values() for run in runs if run not in r["models"]})
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
+        raise SystemExit(f"--heldout {path}: not a readable heldout.py --out JSON ({exc!r})") from exc
+    if missing:
+        raise SystemExit(f"--heldout {path} has no rows for run(s) {missing} of its --sweep")
+    return roads
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("models", nargs="*", help="model files (.zip) or shipped agent names")
@@ -96,6 +113,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--env-kwargs", required=True, help="the selection env: a JSON object passed to gym.make")
     parser.add_argument("--episodes", type=int, default=50, help="selection episodes per model (default 50)")
     parser.add_argument("--seed", type=int, default=1000, help="the first selection seed (default 1000)")
+    parser.add_argument(
+        "--rank",
+        choices=("key", "common"),
+        default="key",
+        help="table order: train.py's selection key (default), or the share that ended early, then rms_acc common",
+    )
     parser.add_argument("--out", type=Path, default=None, help="write the figures as JSON here")
     args = parser.parse_args(argv)
     try:
@@ -112,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
         runs = sorted(p for p in (sweep / "runs").glob("*") if (p / "best_model.zip").is_file())
         if not runs:
             parser.error(f"--sweep {sweep}: no runs/*/best_model.zip there")
-        scored = json.loads(args.heldout[i].read_text())["roads"] if args.heldout else {}
+        scored = read_heldout(args.heldout[i], [run.name for run in runs]) if args.heldout else {}
         for run in runs:
             label = f"{sweep.name}/{run.name}"
             models[label] = str(run / "best_model.zip")
@@ -132,7 +155,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     print("| model | ended early | outside limits | rms_acc completed | rms_acc common | held-out vs front |")
     print("|---|---|---|---|---|---|")
-    for label, r in sorted(rows.items(), key=lambda kv: kv[1]["key"]):
+    for label, r in sorted(rows.items(), key=lambda kv: rank_key(kv[1], args.rank)):
         h = ", ".join(f"{road} {v:.3f}" for road, v in heldout.get(label, {}).items())
         print(
             f"| {label} | {r['failure_rate']:.0%} | {r['outside_limits']} | {r['rms_acc_completed']:.4f} "

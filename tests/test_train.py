@@ -541,6 +541,8 @@ def test_selection_check_compares_models_on_the_episodes_all_of_them_completed(b
     corr = check.rank_correlations(rows, {"a": {"r": 0.8}, "b": {"r": 1.2}, "c": {"r": 1.0}})
     assert corr["rms_acc_common / r"]["rho"] == pytest.approx(1.0)
     assert corr["outside_limits / r"] is None  # the same for every model: it ranks nothing
+    assert check.rank_key(rows["a"], "common") == (pytest.approx(1 / 3), 1.0)
+    assert check.rank_key(rows["b"], "key") == tuple(selection_key(rows["b"]))
     with pytest.raises(ValueError, match="same selection episodes"):
         check.figures({"a": episodes["a"], "b": episodes["b"][:2]})
     out = tmp_path / "sel.json"
@@ -550,6 +552,15 @@ def test_selection_check_compares_models_on_the_episodes_all_of_them_completed(b
     assert written["seeds"] == [1000, 1001] and set(written["models"]) == {"ppo-residual", "sac-residual"}
     with pytest.raises(SystemExit):
         check.main(["--sweep", str(tmp_path), "--heldout", "a.json", "--heldout", "b.json", "--env-kwargs", "{}"])
+    run = tmp_path / "sweep" / "runs" / "r0"
+    run.mkdir(parents=True)
+    (run / "best_model.zip").write_bytes(b"")
+    (tmp_path / "h.json").write_text(json.dumps({"roads": {"paper": {"models": {"other": {"vs_front": 1.0}}}}}))
+    with pytest.raises(SystemExit, match=r"no rows for run\(s\) \['r0'\]"):
+        check.main(["--sweep", str(tmp_path / "sweep"), "--heldout", str(tmp_path / "h.json"), "--env-kwargs", "{}"])
+    (tmp_path / "h.json").write_text("[1]")
+    with pytest.raises(SystemExit, match=r"not a readable heldout\.py"):
+        check.main(["--sweep", str(tmp_path / "sweep"), "--heldout", str(tmp_path / "h.json"), "--env-kwargs", "{}"])
 
 
 def test_keep_evaluated_keeps_the_model_each_evaluation_scored(
