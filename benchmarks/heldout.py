@@ -28,10 +28,10 @@ S-second road preview (``preview_seconds``), which agents trained with it
 need; the fronts stay those without preview (the classical laws ignore it), and
 ``mpc-preview`` with the same preview is scored beside them as the classical
 law that uses it. Each row also counts the episodes whose tire lifted
-(peak |RTF| >= 1, eq. 24 of the paper). Over the models (one per training seed) it prints
-the IQM of each figure with a 95 % bootstrap CI (``agents.sweep_stats.interval_estimates``) and the worst model
-(over the ``--sweep`` trials when a sweep is given, the others being reference
-rows).
+(peak |RTF| >= 1, eq. 24 of the paper). Over the models (one per training
+seed) it prints the IQM of each figure with a 95 % bootstrap CI
+(``agents.sweep_stats.interval_estimates``) and the worst model (over the
+``--sweep`` trials when a sweep is given, the others being reference rows).
 The robustness suite is a separate command (docs/RL.md):
 ``python evaluate.py --suite robustness --policy passive,dlqr,mpc,MODEL --episodes 1000``.
 """
