@@ -39,31 +39,20 @@ ROADS: dict[str, dict[str, Any]] = {
 
 def capped_share(policy: str, env_kwargs: dict[str, Any], seeds: range) -> tuple[float, float]:
     """Share of steps whose reward is at the cap and the mean reward, over one episode per seed."""
-    import gymnasium as gym
-
-    import susp_gym  # noqa: F401  (registers the env)
     from baselines import CONTROLLERS
+    from susp_gym.evaluation import run_episodes
     from susp_gym.reward import COST_CAP
 
-    at_cap, rewards = 0, []
-    for seed in seeds:
-        env = gym.make("QuarterCarActive-v0", **env_kwargs)
-        obs, _ = env.reset(seed=seed)
-        law = CONTROLLERS[policy].from_env(env)
-        done = False
-        while not done:
-            action, _ = law.predict(obs, deterministic=True)
-            obs, r, terminated, truncated, _ = env.step(action)
-            at_cap += bool(r <= 1.0 - COST_CAP + 1e-12)
-            rewards.append(float(r))
-            done = terminated or truncated
-        env.close()
-    return at_cap / len(rewards), float(np.mean(rewards))
+    rewards = np.concatenate(
+        [np.asarray(t.reward, dtype=float) for t in run_episodes(CONTROLLERS[policy].from_env, seeds, env_kwargs)]
+    )
+    return float(np.mean(rewards <= 1.0 - COST_CAP + 1e-12)), float(rewards.mean())
 
 
 def main(argv: list[str] | None = None) -> None:
     from baselines import CONTROLLERS
     from susp_gym.reward import COST_CAP, DEFAULT_REWARD_WEIGHTS
+    from susp_gym.validation import parse_json_object
 
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--policy", default="dlqr", help=f"comma-separated laws of {sorted(CONTROLLERS)}")
@@ -80,12 +69,9 @@ def main(argv: list[str] | None = None) -> None:
     weight_sets: list[dict[str, float]] = [{}]
     for text in args.weights:
         try:
-            w = json.loads(text)
-        except json.JSONDecodeError as exc:
-            parser.error(f"--weights must be a JSON dict, got {text!r}: {exc}")
-        if not isinstance(w, dict):
-            parser.error(f"--weights must be a JSON dict, got {text!r}")
-        weight_sets.append(w)
+            weight_sets.append(parse_json_object("--weights", text, '{"acc": 0.25, "rtf": 0.25}'))
+        except ValueError as exc:
+            parser.error(str(exc))
 
     seeds = range(args.seed, args.seed + args.episodes)
     print(f"reset seeds {seeds.start}-{seeds.stop - 1}, cost cap {COST_CAP:g}")

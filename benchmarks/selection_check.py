@@ -57,7 +57,7 @@ def figures(episodes: dict[str, list[dict[str, Any]]]) -> dict[str, dict[str, An
     common = [i for i in range(n.pop()) if not any(rows[i]["failed"] for rows in episodes.values())]
     out = {}
     for label, rows in episodes.items():
-        row = {"failure_rate": float(np.mean([r["failed"] for r in rows])), **selection_row(rows)}
+        row = selection_row(rows)
         row["rms_acc_common"] = float(np.mean([rows[i]["rms_acc"] for i in common])) if common else math.inf
         row["common_episodes"] = len(common)
         row["key"] = list(selection_key(row))

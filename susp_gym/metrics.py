@@ -202,12 +202,14 @@ def within_limits(rows: Sequence[dict[str, float]]) -> bool:
 def selection_row(rows: Sequence[dict[str, float]]) -> dict[str, Any]:
     """The selection figures of one model's selection episodes (``episode_metrics`` rows), as train.py logs them.
 
-    ``within_limits`` (all of them within), ``outside_limits`` (how many not) and ``rms_acc_completed``, the
-    mean rms_acc over the episodes that ran to the end (infinity if none did): a failed episode's figures
-    include the step it diverged in. With :func:`aggregate`'s ``failure_rate`` they make :func:`selection_key`.
+    ``failure_rate`` (the share that ended early, as :func:`aggregate` gives it), ``within_limits`` (all of
+    them within), ``outside_limits`` (how many not) and ``rms_acc_completed``, the mean rms_acc over the
+    episodes that ran to the end (infinity if none did): a failed episode's figures include the step it
+    diverged in. They are what :func:`selection_key` reads.
     """
     completed = [r["rms_acc"] for r in rows if not r["failed"]]
     return {
+        "failure_rate": float(np.mean([bool(r["failed"]) for r in rows])),
         "within_limits": within_limits(rows),
         "outside_limits": sum(not within_limits([r]) for r in rows),
         "rms_acc_completed": float(np.mean(completed)) if completed else math.inf,
