@@ -64,6 +64,7 @@ C, C_SIZE = record_layout(
         ("dt", 1),  # control period, s
         ("max_force", 1),  # force at action 1, N
         ("travel", 1),  # 1.0: end the episode when |RSD| >= 1
+        ("tire", 1),  # 1.0: end the episode when |RTF| >= 1
         ("sensor_std", 2),  # sensor noise standard deviations
         ("process_std", 2),  # process-noise accelerations on body and wheel, m/s^2
         ("kf_q", 4),  # filter Q diagonal
@@ -105,8 +106,9 @@ STEP_RECORD = np.dtype([(name, np.float64) if w == 1 else (name, np.float64, (w,
 STATUS_OK = 0
 STATUS_TRAVEL = 1  # suspension travel used up: |RSD| >= 1
 STATUS_DIVERGED = 2  # non-finite or out-of-bounds state or estimate
-STATUS_PAST_END = 3  # the road has no samples for this step: the episode is over
-STATUS_BAD_ACTION = 4  # NaN or infinite action
+STATUS_TIRE = 3  # the wheel unloads: |RTF| >= 1, where the tire model (a spring that can pull) stops holding
+STATUS_PAST_END = 4  # the road has no samples for this step: the episode is over (codes from here on are errors)
+STATUS_BAD_ACTION = 5  # NaN or infinite action
 
 N_NOISE = 4  # standard normals per step: two sensor channels, two process-noise channels
 N_NOISE_ACC = 5  # with the accelerometer: one more channel, last (so the first four keep their streams)
@@ -299,6 +301,12 @@ def _finish_step(
             peak = max(peak, abs(fine[i, j, F.rsd]))
         if peak >= 1.0:
             status = STATUS_TRAVEL
+    if status == STATUS_OK and cfg[i, C.tire] > 0.5:
+        peak = abs(rtf)
+        for j in range(n_sub):
+            peak = max(peak, abs(fine[i, j, F.rtf]))
+        if peak >= 1.0:
+            status = STATUS_TIRE
     out[i, O.status] = status
 
 

@@ -205,9 +205,9 @@ def check_problem(
     ``params``, process noise (with ``noise`` on), an actuator lag or rate limit,
     and a road without a profile known in advance (a random road without a
     ``seed``). Sensor noise, the filter's settings, the accelerometer, the
-    reward and ``terminate_on_travel`` do not change the plant's response to a
-    force sequence; the replay runs with noise off and without the travel
-    termination.
+    reward and the terminations (``terminate_on_travel``, ``terminate_on_tire_lift``)
+    do not change the plant's response to a force sequence; the replay runs with
+    noise off and without them.
 
     Args:
         env_kwargs: The env's keyword arguments (``gym.make``).
@@ -550,7 +550,7 @@ def _replay(env_kwargs: Mapping[str, Any], forces: np.ndarray, max_force: float)
 
     # Noise off: a deterministic plant; no travel termination: a peak on the bound (within IPOPT's
     # tolerance) of |RSD| = 1 must not end the episode the oracle solved for.
-    kwargs = {**dict(env_kwargs), "noise": False, "terminate_on_travel": False}
+    kwargs = {**dict(env_kwargs), "noise": False, "terminate_on_travel": False, "terminate_on_tire_lift": False}
     res = evaluate("oracle", lambda env: ReplayPolicy(forces, max_force), env_kwargs=kwargs, batch_size=None)
     return res.episodes[0], res.trajectory
 

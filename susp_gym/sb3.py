@@ -30,7 +30,9 @@ from susp_gym import EPISODE_STEPS, core
 from susp_gym.envs.quarter_car_vector import QuarterCarVectorEnv, step_columns
 
 # The scalar keys of quarter_car_vector.step_columns.
-INFO_KEYS: tuple[str, ...] = ("body_acc", "force", "rsd", "rtf", "road", "diverged", "travel_exceeded")
+INFO_KEYS: tuple[str, ...] = (
+    "body_acc", "force", "rsd", "rtf", "road", "diverged", "travel_exceeded", "tire_lifted",
+)  # fmt: skip
 """Per-step quantities :class:`QuarterCarSB3VecEnv` can copy into each env's info dict (``info_keys``)."""
 
 
@@ -80,7 +82,7 @@ class QuarterCarSB3VecEnv(VecEnv):
         dones = terminated | truncated
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
         if self.info_keys:
-            columns = step_columns(out, terminated, diverged)
+            columns = step_columns(out, diverged)
             for key in self.info_keys:
                 values = columns[key].tolist()
                 for i in range(self.num_envs):

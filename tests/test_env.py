@@ -66,6 +66,7 @@ class TestApi:
         assert {"state", "road", "params"} <= set(info0)
         _, _, _, _, info = env.step(np.array([0.5], dtype=np.float32))
         keys = {"state", "road", "body_acc", "force", "rsd", "rtf", "measurement", "diverged", "travel_exceeded"}
+        keys |= {"tire_lifted"}
         assert keys <= set(info)
         p = env.unwrapped.config.params
         x = info["state"]
@@ -140,6 +141,35 @@ class TestEpisodeEnd:
         _, _, infos = rollout(env, actions=[np.ones(1, dtype=np.float32)] * 1500)
         assert infos[-1]["travel_exceeded"] and not infos[-1]["diverged"]
         assert abs(infos[-1]["rsd"]) >= 1.0 and len(infos) < 1500
+
+    def test_tire_lift_terminates_only_when_asked(self):
+        # ISO C at 20 m/s under dlqr, road seed 0: the wheel unloads (|RTF| >= 1) on the physics grid.
+        # With the option the episode ends at the first period whose physics samples reach it, and
+        # every step before is the run without the option's, to the bit.
+        from baselines.dlqr import DLQR
+        from susp_gym.plant import F
+
+        kw = {"road": "iso8608-C", "speed": 20.0}
+
+        def run(**extra):
+            env = gym.make("QuarterCarActive-v0", **kw, **extra)
+            law = DLQR.from_env(env)
+            obs, _ = env.reset(seed=0)
+            state, steps = None, []
+            while True:
+                a, state = law.predict(obs, state=state, deterministic=True)
+                obs, r, term, trunc, info = env.step(a)
+                steps.append((r, info["rtf"], np.abs(info["physics"][:, F.rtf]).max(), info["tire_lifted"], term))
+                if term or trunc:
+                    return steps
+
+        free, ended = run(), run(terminate_on_tire_lift=True)
+        first = next(k for k, s in enumerate(free) if s[2] >= 1.0)
+        assert len(ended) == first + 1 < len(free)
+        assert ended[:-1] == free[:first] and not any(s[3] for s in free)
+        assert ended[-1][3] and ended[-1][4] and ended[-1][2] >= 1.0
+        with pytest.raises(ValueError, match="terminate_on_tire_lift must be True or False"):
+            gym.make("QuarterCarActive-v0", terminate_on_tire_lift="yes")
 
     def test_diverging_controller_ends_cleanly(self):
         # A destabilising feedback (positive feedback on the body velocity) with

@@ -52,6 +52,7 @@ def _compare_side_by_side(vec, singles, actions, steps):
             np.testing.assert_allclose(info["measurement"][i], inf["measurement"], rtol=1e-12, atol=1e-15)
             assert bool(info["diverged"][i]) == inf["diverged"]
             assert bool(info["travel_exceeded"][i]) == inf["travel_exceeded"]
+            assert bool(info["tire_lifted"][i]) == inf["tire_lifted"]
             # The estimate itself, beyond the float32 observation.
             np.testing.assert_allclose(
                 vec._st[i, core.S.xhat : core.S.xhat + 4], env.unwrapped._st[core.S.xhat : core.S.xhat + 4], rtol=1e-12
@@ -86,6 +87,24 @@ class TestOnePhysics:
         actions = np.ones((1, n, 1), dtype=np.float32)
         n_done = _compare_side_by_side(vec, singles, actions, 120)
         assert n_done >= n
+
+    def test_batch_equals_single_envs_on_tire_lift(self):
+        # Full force switched at about the wheel-hop frequency unloads the wheel before the travel runs out.
+        n, seed = 3, 5
+        kw = {"terminate_on_tire_lift": True}
+        square = np.repeat(np.array([1.0, -1.0], dtype=np.float32), 5)
+        env = gym.make(ENV_ID, **kw)
+        env.reset(seed=seed)
+        for t in range(300):
+            _, _, term, _, info = env.step(square[t % 10 : t % 10 + 1])
+            if term:
+                break
+        assert term and info["tire_lifted"] and not info["travel_exceeded"] and not info["diverged"]
+        vec = QuarterCarVectorEnv(num_envs=n, **kw)
+        vec.reset(seed=seed)
+        singles, _ = _singles(n, seed, **kw)
+        actions = square[:, None, None] * np.ones((1, n, 1), np.float32)
+        assert _compare_side_by_side(vec, singles, actions, 150) >= n
 
     def test_batch_equals_single_with_random_parameters(self):
         n, seed = 3, 2

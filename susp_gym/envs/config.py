@@ -87,6 +87,7 @@ class EnvConfig:
     actuator_bandwidth: float | None = None
     actuator_rate_limit: float | None = None
     terminate_on_travel: bool = True
+    terminate_on_tire_lift: bool = False
     reward_weights: dict[str, float] | None = None
     preview_seconds: float = 0.0
     preview_std: float = DEFAULT_PREVIEW_STD
@@ -94,8 +95,9 @@ class EnvConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.noise, (bool, np.bool_)):
             raise ValueError(f"noise must be True or False, got {self.noise!r}")
-        if not isinstance(self.terminate_on_travel, (bool, np.bool_)):
-            raise ValueError(f"terminate_on_travel must be True or False, got {self.terminate_on_travel!r}")
+        for name in ("terminate_on_travel", "terminate_on_tire_lift"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
         self.max_force = check_positive("max_force", self.max_force, "N")
         self.dt = check_positive("dt", self.dt, "s")
         self.physics_dt = check_positive("physics_dt", self.physics_dt, "s")
@@ -287,6 +289,7 @@ class EnvConfig:
         c[core.C.dt] = self.dt
         c[core.C.max_force] = self.max_force
         c[core.C.travel] = 1.0 if self.terminate_on_travel else 0.0
+        c[core.C.tire] = 1.0 if self.terminate_on_tire_lift else 0.0
         c[core.C.sensor_std : core.C.sensor_std + 2] = self.sensor_std if self.noise else 0.0
         c[core.C.process_std : core.C.process_std + 2] = self.process_std if self.noise else 0.0
         c[core.C.kf_q : core.C.kf_q + 4] = self.kf_q

@@ -143,7 +143,10 @@ class QuarterCarActiveEnv(ControllerInterface, gym.Env):
     ## Episode End
 
     - Termination: the suspension travel is used up (|RSD| >= 1 at any physics
-      step, if ``terminate_on_travel``; ``info["travel_exceeded"]``), or the state or
+      step, if ``terminate_on_travel``; ``info["travel_exceeded"]``), the wheel
+      unloads (|RTF| >= 1 at any physics step, if ``terminate_on_tire_lift``, off
+      by default; ``info["tire_lifted"]``: beyond it the tire model, a spring that
+      can pull the wheel down, no longer describes the car), or the state or
       estimate is non-finite or leaves the observation bounds
       (``info["diverged"]``). The observation stays finite and inside its bounds.
     - Truncation: at the end of the road, ``episode_seconds`` (15 s, 1500 steps
@@ -166,8 +169,9 @@ class QuarterCarActiveEnv(ControllerInterface, gym.Env):
 
     Every step's ``info`` holds: ``"state"`` (true x, m and m/s), ``"road"``
     (z_r, m), ``"body_acc"`` (z_s'', m/s^2), ``"force"`` (applied u, N),
-    ``"rsd"``, ``"rtf"``, ``"measurement"`` (y: m, m/s), ``"diverged"`` and
-    ``"travel_exceeded"``, ``"accelerometer"`` (m/s^2) when it is on, and
+    ``"rsd"``, ``"rtf"``, ``"measurement"`` (y: m, m/s), ``"diverged"``,
+    ``"travel_exceeded"`` and ``"tire_lifted"`` (the episode's end, above),
+    ``"accelerometer"`` (m/s^2) when it is on, and
     ``"physics"``: an ``(n_sub, 3)`` array of the body acceleration, RSD and RTF
     at the end of every physics sub-step of the period (columns
     ``susp_gym.plant.F``), on which the scores and the travel limit are taken.
@@ -221,6 +225,7 @@ class QuarterCarActiveEnv(ControllerInterface, gym.Env):
     | `actuator_bandwidth`  | `None` (ideal)       | first-order actuator lag, -3 dB frequency in Hz                |
     | `actuator_rate_limit` | `None` (none)        | largest rate of change of the actuator force, N/s              |
     | `terminate_on_travel` | `True`               | end the episode when |RSD| >= 1                                |
+    | `terminate_on_tire_lift` | `False`           | end the episode when |RTF| >= 1 (a training option)            |
     | `reward_weights`      | see Rewards          | dict with keys `acc`, `rtf`, `force`, `limit`                  |
     | `preview_seconds`     | `0.0` (off)          | road preview horizon, s (<= 10), rounded to whole `dt`s; see   |
     |                       |                      | Observation Space                                              |
@@ -366,7 +371,8 @@ class QuarterCarActiveEnv(ControllerInterface, gym.Env):
         state = self._x.copy()
         diverged = status == core.STATUS_DIVERGED
         travel = status == core.STATUS_TRAVEL
-        terminated = diverged or travel
+        tire = status == core.STATUS_TIRE
+        terminated = diverged or travel or tire
         if diverged:
             obs, state, out = sanitize_diverged(obs, state, self._out)
             v = out.tolist()
@@ -389,6 +395,7 @@ class QuarterCarActiveEnv(ControllerInterface, gym.Env):
             info["accelerometer"] = v[_ACCELEROMETER]
         info["diverged"] = diverged
         info["travel_exceeded"] = travel
+        info["tire_lifted"] = tire
         info["physics"] = physics
         if self._preview is not None:
             obs = self._observe_preview(obs, info)

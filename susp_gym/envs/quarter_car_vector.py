@@ -34,13 +34,14 @@ PARALLEL_MIN_ENVS = 64
 MAX_BATCH_BYTES = 2 * 2**30
 
 
-def step_columns(out: np.ndarray, terminated: np.ndarray, diverged: np.ndarray) -> dict[str, np.ndarray]:
+def step_columns(out: np.ndarray, diverged: np.ndarray) -> dict[str, np.ndarray]:
     """The per-car step quantities of an ``info`` dict, as views of the kernel's outputs ``out`` (N, O_SIZE)."""
     rec = np.ascontiguousarray(out).view(core.STEP_RECORD)[:, 0]
     return {
         **{key: rec[key] for key in ("road", "body_acc", "force", "rsd", "rtf", "measurement")},
         "diverged": diverged,
-        "travel_exceeded": terminated & ~diverged,
+        "travel_exceeded": rec["status"] == core.STATUS_TRAVEL,
+        "tire_lifted": rec["status"] == core.STATUS_TIRE,
     }
 
 
@@ -94,10 +95,11 @@ class QuarterCarVectorEnv(ControllerInterface, VectorEnv):
     ``info`` holds arrays over the cars, each key ``k`` with its mask ``_k``
     (Gymnasium's vector convention): ``"state"`` (N, 4) and ``"road"`` (N,) for
     every car; ``"body_acc"``, ``"force"``, ``"rsd"``, ``"rtf"``,
-    ``"measurement"`` (N, 2), ``"physics"`` (N, n_sub, 3), ``"diverged"`` and
-    ``"travel_exceeded"`` for the cars that stepped; ``"params"`` (object array of ``QuarterCarParams``) for
-    the cars that were (auto)reset, and so ``"road_draw"`` with ``road="mix"``; with the preview
-    on, ``"preview"`` (N, preview_steps) for every car (the preview in its observation, float64).
+    ``"measurement"`` (N, 2), ``"physics"`` (N, n_sub, 3), ``"diverged"``,
+    ``"travel_exceeded"`` and ``"tire_lifted"`` for the cars that stepped; ``"params"``
+    (object array of ``QuarterCarParams``) for the cars that were (auto)reset, and so
+    ``"road_draw"`` with ``road="mix"``; with the preview on, ``"preview"`` (N,
+    preview_steps) for every car (the preview in its observation, float64).
 
     ## Arguments
 
@@ -317,7 +319,7 @@ class QuarterCarVectorEnv(ControllerInterface, VectorEnv):
         obs = st[:, core.S.xhat : core.S.xhat + 4].astype(np.float32)
         state = st[:, core.S.x : core.S.x + 4].copy()
         diverged = status == core.STATUS_DIVERGED
-        terminated = diverged | (status == core.STATUS_TRAVEL)
+        terminated = diverged | (status == core.STATUS_TRAVEL) | (status == core.STATUS_TIRE)
         truncated = (st[:, core.S.k] >= self.max_episode_steps) & ~terminated & active
         if diverged.any():
             rows = np.flatnonzero(diverged)
@@ -343,7 +345,7 @@ class QuarterCarVectorEnv(ControllerInterface, VectorEnv):
         self._prev_done = terminated | truncated
         every = np.ones(self.num_envs, dtype=bool)
         info: dict[str, Any] = {"state": state, "_state": every}
-        for key, value in step_columns(out, terminated, diverged).items():
+        for key, value in step_columns(out, diverged).items():
             info[key] = value
             info["_" + key] = active
         info["_road"] = every  # a car that was reset reports its road at the start
