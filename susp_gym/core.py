@@ -64,7 +64,7 @@ C, C_SIZE = record_layout(
         ("dt", 1),  # control period, s
         ("max_force", 1),  # force at action 1, N
         ("travel", 1),  # 1.0: end the episode when |RSD| >= 1
-        ("tire", 1),  # 1.0: end the episode when |RTF| >= 1
+        ("tire", 1),  # 1.0: end the episode when RTF >= 1 (the wheel unloads)
         ("sensor_std", 2),  # sensor noise standard deviations
         ("process_std", 2),  # process-noise accelerations on body and wheel, m/s^2
         ("kf_q", 4),  # filter Q diagonal
@@ -106,7 +106,7 @@ STEP_RECORD = np.dtype([(name, np.float64) if w == 1 else (name, np.float64, (w,
 STATUS_OK = 0
 STATUS_TRAVEL = 1  # suspension travel used up: |RSD| >= 1
 STATUS_DIVERGED = 2  # non-finite or out-of-bounds state or estimate
-STATUS_TIRE = 3  # the wheel unloads: |RTF| >= 1, where the tire model (a spring that can pull) stops holding
+STATUS_TIRE = 3  # the wheel unloads: RTF >= 1, where the tire model (a spring that can pull) stops holding
 STATUS_PAST_END = 4  # the road has no samples for this step: the episode is over (codes from here on are errors)
 STATUS_BAD_ACTION = 5  # NaN or infinite action
 
@@ -302,9 +302,10 @@ def _finish_step(
         if peak >= 1.0:
             status = STATUS_TRAVEL
     if status == STATUS_OK and cfg[i, C.tire] > 0.5:
-        peak = abs(rtf)
+        # One-sided: RTF = +1 is the wheel unloading; RTF <= -1 (twice the static load) is still contact.
+        peak = rtf
         for j in range(n_sub):
-            peak = max(peak, abs(fine[i, j, F.rtf]))
+            peak = max(peak, fine[i, j, F.rtf])
         if peak >= 1.0:
             status = STATUS_TIRE
     out[i, O.status] = status

@@ -143,31 +143,29 @@ class TestEpisodeEnd:
         assert abs(infos[-1]["rsd"]) >= 1.0 and len(infos) < 1500
 
     def test_tire_lift_terminates_only_when_asked(self):
-        # ISO C at 20 m/s under dlqr, road seed 0: the wheel unloads (|RTF| >= 1) on the physics grid.
-        # With the option the episode ends at the first period whose physics samples reach it, and
-        # every step before is the run without the option's, to the bit.
-        from baselines.dlqr import DLQR
+        # The passive car on ISO 8608 D at 20 m/s, road seed 0: the tire is first overloaded
+        # (RTF <= -1, twice the static load, still in contact), then the wheel unloads (RTF >= 1).
+        # With the option the episode ends at the first period whose physics samples reach
+        # RTF = +1, and every step before is the run without the option's, to the bit.
         from susp_gym.plant import F
 
-        kw = {"road": "iso8608-C", "speed": 20.0}
-
         def run(**extra):
-            env = gym.make("QuarterCarActive-v0", **kw, **extra)
-            law = DLQR.from_env(env)
-            obs, _ = env.reset(seed=0)
-            state, steps = None, []
+            env = gym.make("QuarterCarActive-v0", road="iso8608-D", speed=20.0, **extra)
+            env.reset(seed=0)
+            steps = []
             while True:
-                a, state = law.predict(obs, state=state, deterministic=True)
-                obs, r, term, trunc, info = env.step(a)
-                steps.append((r, info["rtf"], np.abs(info["physics"][:, F.rtf]).max(), info["tire_lifted"], term))
+                _, r, term, trunc, info = env.step(ZERO)
+                rtf = info["physics"][:, F.rtf]
+                steps.append((r, rtf.max(), rtf.min(), info["tire_lifted"], term))
                 if term or trunc:
                     return steps
 
         free, ended = run(), run(terminate_on_tire_lift=True)
-        first = next(k for k, s in enumerate(free) if s[2] >= 1.0)
+        first = next(k for k, s in enumerate(free) if s[1] >= 1.0)
+        assert min(s[2] for s in free[:first]) <= -1.0  # an overload came first and did not end it
         assert len(ended) == first + 1 < len(free)
         assert ended[:-1] == free[:first] and not any(s[3] for s in free)
-        assert ended[-1][3] and ended[-1][4] and ended[-1][2] >= 1.0
+        assert ended[-1][3] and ended[-1][4] and ended[-1][1] >= 1.0
         with pytest.raises(ValueError, match="terminate_on_tire_lift must be True or False"):
             gym.make("QuarterCarActive-v0", terminate_on_tire_lift="yes")
 

@@ -144,7 +144,7 @@ class QuarterCarActiveEnv(ControllerInterface, gym.Env):
 
     - Termination: the suspension travel is used up (|RSD| >= 1 at any physics
       step, if ``terminate_on_travel``; ``info["travel_exceeded"]``), the wheel
-      unloads (|RTF| >= 1 at any physics step, if ``terminate_on_tire_lift``, off
+      unloads (RTF >= 1 at any physics step, if ``terminate_on_tire_lift``, off
       by default; ``info["tire_lifted"]``: beyond it the tire model, a spring that
       can pull the wheel down, no longer describes the car), or the state or
       estimate is non-finite or leaves the observation bounds
@@ -225,7 +225,7 @@ class QuarterCarActiveEnv(ControllerInterface, gym.Env):
     | `actuator_bandwidth`  | `None` (ideal)       | first-order actuator lag, -3 dB frequency in Hz                |
     | `actuator_rate_limit` | `None` (none)        | largest rate of change of the actuator force, N/s              |
     | `terminate_on_travel` | `True`               | end the episode when |RSD| >= 1                                |
-    | `terminate_on_tire_lift` | `False`           | end the episode when |RTF| >= 1 (a training option)            |
+    | `terminate_on_tire_lift` | `False`           | end the episode when RTF >= 1, the wheel unloading (training)  |
     | `reward_weights`      | see Rewards          | dict with keys `acc`, `rtf`, `force`, `limit`                  |
     | `preview_seconds`     | `0.0` (off)          | road preview horizon, s (<= 10), rounded to whole `dt`s; see   |
     |                       |                      | Observation Space                                              |
