@@ -197,6 +197,14 @@ def read_training_record(model_path: Path) -> dict[str, Any]:
     return {}
 
 
+def model_label(path: str | Path) -> str:
+    """A table label for a model file: its run's name, and ``@steps`` for a model kept by ``--keep-evaluated``."""
+    path = Path(path)
+    if path.parent.name == EVALUATED_DIR and path.stem.isdigit():
+        return f"{path.parent.parent.name}@{int(path.stem)}"
+    return path.parent.name
+
+
 def resolve_model_path(name_or_path: str | Path) -> Path:
     """The file of a shipped agent's name, or the path given; unknown names and missing files raise."""
     path = Path(name_or_path)

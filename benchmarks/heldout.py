@@ -28,7 +28,10 @@ S-second road preview (``preview_seconds``), which agents trained with it
 need; the fronts stay those without preview (the classical laws ignore it), and
 ``mpc-preview`` with the same preview is scored beside them as the classical
 law that uses it. Each row also counts the episodes whose tire lifted
-(peak |RTF| >= 1, eq. 24 of the paper). Over the models (one per training
+(peak |RTF| >= 1, eq. 24 of the paper: both signs count, +1 unloads the wheel
+and -1 doubles its load). A row whose episodes ended early is marked ``(!)``:
+its means include those episodes, whose figures a diverged state makes
+meaningless (the protocol's roads end none early). Over the models (one per training
 seed) it prints the IQM of each figure with a 95 % bootstrap CI
 (``agents.sweep_stats.interval_estimates``) and the worst model (over the
 ``--sweep`` trials when a sweep is given, the others being reference rows).
@@ -94,7 +97,7 @@ def summary_of(res: Any) -> dict[str, Any]:
         "max_peak_rsd": s["max_peak_rsd"],
         "peak_rtf": s["peak_rtf"],
         "max_peak_rtf": s["max_peak_rtf"],
-        # |RTF| >= 1: the tire's dynamic load reaches its static load and it lifts (eq. 24)
+        # |RTF| >= 1, the paper's road-holding limit (eq. 24): at RTF = +1 the wheel unloads
         "tire_lifted": int(sum(r["peak_rtf"] >= 1.0 for r in res.episodes)),
         "rms_force_rate": s["rms_force_rate"],
         "failures": sum(bool(r["failed"]) for r in res.episodes),
@@ -156,7 +159,9 @@ def read_reference(
 
 def models_of(args: argparse.Namespace) -> tuple[dict[str, str], list[str]]:
     """Label -> model path (or shipped name), from the arguments and ``--sweep``'s trials; the trials' labels."""
-    models = {Path(m).parent.name if m.endswith(".zip") else m: m for m in args.models}
+    from agents.agent import model_label
+
+    models = {model_label(m) if m.endswith(".zip") else m: m for m in args.models}
     trials = []
     if args.sweep is not None:
         for run in sorted((args.sweep / "runs").glob("*")):
@@ -264,14 +269,21 @@ def main(argv: list[str] | None = None) -> int:
             "| tire lifted | force rate kN/s | failures |"
         )
         print("|---|---|---|---|---|---|---|---|---|---|")
-        for label, r in [("passive", passive), *defaults.items(), *reference.items(), *rows.items()]:
+        table = [("passive", passive), *defaults.items(), *reference.items(), *rows.items()]
+        for label, r in table:
             vp = "-" if label == "passive" else f"{r['rms_acc'] / passive['rms_acc'] - 1:+.1%}"
             vf = f"{r['vs_front']:.3f}{r['front_side']}" if "vs_front" in r else "-"
+            mark = " (!)" if r["failures"] else ""
             print(
-                f"| {label} | {r['rms_acc']:.4f} | {vp} | {vf} | {r['peak_acc']:.3f} ({r['max_peak_acc']:.3f}) "
+                f"| {label} | {r['rms_acc']:.4f}{mark} | {vp} | {vf} | {r['peak_acc']:.3f} ({r['max_peak_acc']:.3f}) "
                 f"| {r['peak_rsd']:.3f} ({r['max_peak_rsd']:.3f}) "
                 f"| {_opt(r, 'peak_rtf', '.3f')} ({r['max_peak_rtf']:.3f}) | {_opt(r, 'tire_lifted', 'd')} "
                 f"| {r['rms_force_rate'] / 1e3:.1f} | {r['failures']} |"
+            )
+        if any(r["failures"] for _, r in table):
+            print(
+                "\n(!) some episodes ended early (the travel limit, or a diverged state): the means include "
+                "them, and a diverged episode's figures can reach 1e300; compare the counts, not the means."
             )
         for key, st in stats.items():
             lo, hi = st["iqm_ci95"]

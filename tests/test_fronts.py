@@ -192,7 +192,7 @@ def test_front_needs_a_road_known_in_advance(tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
-def test_heldout_scores_against_the_reference_rows_it_is_given(tmp_path, benchmark_script):
+def test_heldout_scores_against_the_reference_rows_it_is_given(tmp_path, benchmark_script, capsys):
     """benchmarks/heldout.py --reference: the model is scored, the passive and front rows are the file's."""
     heldout = benchmark_script("heldout")
     row = {"rms_acc": 1.0, "peak_acc": 1.0, "max_peak_acc": 1.0, "peak_rsd": 0.1, "max_peak_rsd": 0.1}
@@ -212,6 +212,13 @@ def test_heldout_scores_against_the_reference_rows_it_is_given(tmp_path, benchma
         assert 0 <= m["tire_lifted"] <= 5 and (m["tire_lifted"] > 0) == (m["max_peak_rtf"] >= 1.0)
         assert m["peak_rtf"] <= m["max_peak_rtf"]
         assert r["fronts"] == {"f": front}
+    assert "(!)" not in capsys.readouterr().out  # no episode ended early: no row is marked
+    # A row whose episodes ended early is marked, and the table says its means include them.
+    failed = {**road, "passive": {**road["passive"], "failures": 1}}
+    ref.write_text(json.dumps({"episodes": 5, "preview_seconds": 0.0, "roads": dict.fromkeys(heldout.ROADS, failed)}))
+    assert heldout.main(["ppo-residual", "--episodes", "5", "--reference", str(ref)]) == 0
+    printed = capsys.readouterr().out
+    assert "| passive | 2.0000 (!) |" in printed and "the means include them" in printed
     ref.write_text(json.dumps({"episodes": 20, "preview_seconds": 0.0, "roads": {}}))
     with pytest.raises(SystemExit, match="scored with episodes 20"):
         heldout.main(["ppo-residual", "--episodes", "5", "--reference", str(ref)])

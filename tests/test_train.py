@@ -593,6 +593,10 @@ def test_keep_evaluated_keeps_the_model_each_evaluation_scored(
     scored = json.loads(out.read_text())["models"]
     assert set(scored) == {"sweep/r0", "sweep/r0@0", "sweep/r0@128", "sweep/r0@256"}
     assert scored["sweep/r0@256"]["rms_acc_completed"] == pytest.approx(rows[2]["rms_acc"], rel=1e-12)
+    # Tables name a kept model by its run and steps, a best model by its run.
+    from agents.agent import model_label
+
+    assert (model_label(kept[1]), model_label(run / "best_model.zip")) == ("r0@128", "r0")
     # Resuming from 128 steps drops the later rows and the models kept for them.
     assert train.trim_evaluations(run, 128) == 1
     assert [int(p.stem) for p in sorted((run / "evaluated").glob("*.zip"))] == [0, 128]
