@@ -9,7 +9,9 @@ Each family member is scored by :func:`susp_gym.evaluation.evaluate` exactly as
 also fix a random road's realisation). The ``lqr`` family is the continuous
 :class:`baselines.lqr.LQR` with ``RideWeights(acc=q1)``. Prints one row per
 member: the knob, the means over episodes of RMS and peak z_s'', peak RSD and
-peak RTF, and the number of failed episodes; passive first, as the reference.
+peak RTF, the number of failed episodes, the largest peak |RTF| and the number
+of episodes in which it reached 1 (the tire lifted); passive first, as the
+reference.
 
 ``--exact-preview S`` gives ``mpc-preview`` the exact road ``S`` seconds ahead,
 ``p_k = z_r(t + k dt) - z_r(t)``, computed from the env's road (``ExactPreview``)
@@ -80,11 +82,15 @@ def _exact_preview_factory(cls: Any, value: float, seconds: float, weights: dict
     return make
 
 
-def row(label: str, summary: dict[str, float]) -> str:
+def row(label: str, result: Any) -> str:
+    """One member's line: means over episodes, the largest peak |RTF|, the episodes it reached 1 in, failures."""
+    summary = result.summary
     failures = round(summary["failure_rate"] * summary["episodes"])
+    lifted = sum(r["peak_rtf"] >= 1.0 for r in result.episodes)
     return (
         f"{label:<22}{summary['rms_acc']:>9.4f}{summary['peak_acc']:>9.4f}"
         f"{summary['peak_rsd']:>9.4f}{summary['peak_rtf']:>9.4f}{failures:>6d}"
+        f"{summary['max_peak_rtf']:>9.4f}{lifted:>8d}"
     )
 
 
@@ -108,9 +114,10 @@ def main() -> None:
     seeds = f"seeds {args.seed}..{args.seed + args.episodes - 1}"
     print(f"env kwargs {env_kwargs}; weights {weights}; {args.episodes} episodes, {seeds}")
     header = f"{'member':<22}{'RMS acc':>9}{'pk acc':>9}{'pk RSD':>9}{'pk RTF':>9}{'fail':>6}"
+    header += f"{'max RTF':>9}{'lifted':>8}"
     passive = evaluate("passive", Passive.from_env, env_kwargs=env_kwargs, episodes=args.episodes, seed=args.seed)
     print(header)
-    print(row("passive", passive.summary))
+    print(row("passive", passive))
     for name in args.family.split(","):
         member, values = family(name.strip(), weights)
         if args.values:
@@ -124,7 +131,7 @@ def main() -> None:
             result = evaluate(
                 name, factory, env_kwargs=env_kwargs, episodes=args.episodes, seed=args.seed, batch_size=batch_size
             )
-            print(row(f"{name} {value:g}", result.summary), flush=True)
+            print(row(f"{name} {value:g}", result), flush=True)
 
 
 if __name__ == "__main__":
