@@ -18,8 +18,8 @@ CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 ALGOS: tuple[str, ...] = ("sac", "td3", "ppo", "a2c", "ddpg", "tqc")
 OFF_POLICY: tuple[str, ...] = ("sac", "td3", "ddpg", "tqc")
 # Options read by train.py, not passed to the model constructor. history, previous_action and
-# action_filter_hz are the agent's memory (agents.features.MemorySpec), residual and residual_scale
-# the classical law it acts on top of; force_rate_penalty is a training-only reward term
+# action_filter_hz are the agent's memory (agents.features.MemorySpec), residual, residual_scale and
+# residual_weights the classical law it acts on top of; force_rate_penalty is a training-only reward term
 # (agents.vec_env.FeatureVecEnv). Their defaults are the stateless agent acting alone.
 TRAIN_KEYS: dict[str, Any] = {
     "n_envs": 1,
@@ -32,6 +32,7 @@ TRAIN_KEYS: dict[str, Any] = {
     "force_rate_penalty": 0.0,
     "residual": None,
     "residual_scale": 0.25,
+    "residual_weights": None,
 }
 
 

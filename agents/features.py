@@ -155,6 +155,9 @@ class MemorySpec:
         dt: Control period the filter is discretised at, s (the training env's ``dt``).
         residual: Name of the classical law the network's action is added to (None: the network acts alone).
         residual_scale: Fraction of full force the network's action in [-1, 1] spans around the base law's.
+        residual_weights: The base law's ride weights (``baselines.dlqr.SampledRideWeights`` fields, the
+            others at their defaults), for a base of the ``dlqr`` family (``dlqr``, ``mpc``,
+            ``mpc-preview``); None: the law's own defaults.
         preview: Road-preview samples after the estimate in each observation (the env's ``preview_steps``;
             0: none). The network sees them as ``p_j / PREVIEW_SCALE`` after the estimate's features.
     """
@@ -165,6 +168,7 @@ class MemorySpec:
     dt: float = DEFAULT_DT
     residual: str | None = None
     residual_scale: float = 0.25
+    residual_weights: dict[str, float] | None = None
     preview: int = 0
 
     def __post_init__(self) -> None:
@@ -190,6 +194,18 @@ class MemorySpec:
         if not number or not 0 < scale <= 2:
             raise ValueError(f"residual_scale must be a number in (0, 2] (a fraction of full force), got {scale!r}")
         object.__setattr__(self, "residual_scale", float(scale))
+        if self.residual_weights is not None:
+            if self.residual is None:
+                raise ValueError("residual_weights are the base law's: give residual too (e.g. residual=dlqr)")
+            from baselines.dlqr import DLQR
+
+            if not issubclass(residual_class(self), DLQR):
+                raise ValueError(
+                    f"residual_weights set the ride weights of a dlqr-family base (dlqr, mpc, mpc-preview), "
+                    f"not of {self.residual!r}"
+                )
+            ride_weights(self.residual_weights)  # a clear error for a bad key or value
+            object.__setattr__(self, "residual_weights", {k: float(v) for k, v in self.residual_weights.items()})
         p = self.preview
         if isinstance(p, bool) or not isinstance(p, (int, np.integer)) or p < 0:
             raise ValueError(f"preview must be an integer >= 0 (road-preview samples), got {p!r}")
@@ -239,6 +255,7 @@ class MemorySpec:
             dt=data.get("dt", DEFAULT_DT if dt is None else dt),
             residual=data.get("residual"),
             residual_scale=data.get("residual_scale", 0.25),
+            residual_weights=data.get("residual_weights"),
             preview=data.get("preview", 0 if preview is None else preview),
         )
 
@@ -254,6 +271,21 @@ def residual_class(spec: MemorySpec) -> Any:
     return CONTROLLERS[spec.residual]
 
 
+def ride_weights(weights: Any) -> Any:
+    """``baselines.dlqr.SampledRideWeights`` from a JSON object of its fields; a bad key or value raises."""
+    from dataclasses import fields
+
+    from baselines.dlqr import SampledRideWeights
+
+    allowed = [f.name for f in fields(SampledRideWeights)]
+    if not isinstance(weights, dict) or not weights:
+        raise ValueError(f"residual_weights must be a non-empty JSON object with keys from {allowed}, got {weights!r}")
+    unknown = sorted(set(weights) - set(allowed))
+    if unknown:
+        raise ValueError(f"unknown residual_weights key(s) {unknown}; allowed: {allowed}")
+    return SampledRideWeights(**weights)
+
+
 def base_law(spec: MemorySpec, env: Any) -> Any:
     """The residual agent's base law built from ``env``'s nominal model (None if ``spec`` is not residual)."""
     cls = residual_class(spec)
@@ -261,7 +293,9 @@ def base_law(spec: MemorySpec, env: Any) -> Any:
         return None
     if env is None:
         raise ValueError(f"a residual agent needs the env to build its base law {spec.residual!r} from")
-    return cls.from_env(env)
+    if spec.residual_weights is None:
+        return cls.from_env(env)
+    return cls.from_env(env, weights=ride_weights(spec.residual_weights))
 
 
 def memory_space(obs_space: spaces.Box, spec: MemorySpec, kind: str = DEFAULT_FEATURES) -> spaces.Box:

@@ -27,7 +27,10 @@ right of it a lower bound. With ``--preview-seconds S`` every road gives the
 S-second road preview (``preview_seconds``), which agents trained with it
 need; the fronts stay those without preview (the classical laws ignore it), and
 ``mpc-preview`` with the same preview is scored beside them as the classical
-law that uses it. Each row also counts the episodes whose tire lifted
+law that uses it. ``--agent-env-kwargs`` adds env options to the models'
+episodes only (an agent trained with ``filter="road_free"`` is scored with
+it); the passive, classical and front rows keep the protocol's env, so the
+models are still compared with the protocol's fronts. Each row also counts the episodes whose tire lifted
 (peak |RTF| >= 1, eq. 24 of the paper: both signs count, +1 unloads the wheel
 and -1 doubles its load). A row whose episodes ended early is marked ``(!)``:
 its means include those episodes, whose figures a diverged state makes
@@ -135,6 +138,21 @@ def parse_roads(texts: list[str] | None) -> dict[str, dict[str, Any]]:
     return roads
 
 
+def parse_agent_env_kwargs(text: str | None) -> dict[str, Any]:
+    """``--agent-env-kwargs``: what the models' env adds to each road (not the road, its speed or the preview)."""
+    from susp_gym.cli.train import check_env_kwargs
+    from susp_gym.validation import parse_json_object
+
+    if text is None:
+        return {}
+    kwargs = parse_json_object("--agent-env-kwargs", text, '{"filter": "road_free"}')
+    clash = sorted(set(kwargs) & {"road", "speed", "road_options", "preview_seconds"})
+    if clash:
+        raise ValueError(f"--agent-env-kwargs must not set {clash}: the roads and the preview are the protocol's")
+    check_env_kwargs("--agent-env-kwargs", kwargs)
+    return kwargs
+
+
 def read_reference(
     path: Path, episodes: int, preview_seconds: float, roads: dict[str, dict[str, Any]]
 ) -> dict[str, Any]:
@@ -190,6 +208,13 @@ def main(argv: list[str] | None = None) -> int:
         help="a scoring road as env kwargs, repeatable (default: the paper road and ISO 8608 C at 20 m/s)",
     )
     parser.add_argument(
+        "--agent-env-kwargs",
+        default=None,
+        metavar="JSON",
+        help='env kwargs for the models\' episodes only, e.g. \'{"filter": "road_free"}\' for agents trained '
+        "with it; the passive, classical and front rows keep the protocol's env",
+    )
+    parser.add_argument(
         "--reference",
         type=Path,
         default=None,
@@ -204,6 +229,7 @@ def main(argv: list[str] | None = None) -> int:
     preview = {"preview_seconds": args.preview_seconds} if args.preview_seconds > 0 else {}
     try:
         roads = parse_roads(args.road)
+        agent_kwargs = parse_agent_env_kwargs(args.agent_env_kwargs)
     except ValueError as exc:
         parser.error(str(exc))
 
@@ -217,6 +243,8 @@ def main(argv: list[str] | None = None) -> int:
     earlier = read_reference(args.reference, args.episodes, args.preview_seconds, roads) if args.reference else None
     t0 = time.perf_counter()
     out: dict[str, Any] = {"episodes": args.episodes, "preview_seconds": args.preview_seconds, "roads": {}}
+    if agent_kwargs:
+        out["agent_env_kwargs"] = agent_kwargs
     for road, road_kwargs in roads.items():
         env_kwargs = {**road_kwargs, **preview}
         if earlier is not None:
@@ -242,7 +270,7 @@ def main(argv: list[str] | None = None) -> int:
         points += [(d["peak_rsd"], d["rms_acc"]) for d in defaults.values()]
         rows = {}
         for label, path in models.items():
-            row = score_model(label, path, env_kwargs, args.episodes)
+            row = score_model(label, path, {**env_kwargs, **agent_kwargs}, args.episodes)
             row["vs_passive"] = row["rms_acc"] / passive["rms_acc"] - 1.0
             front_rms, row["front_side"] = envelope_rms(points, row["peak_rsd"])
             row["front_rms"] = front_rms

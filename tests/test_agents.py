@@ -601,6 +601,20 @@ def test_residual_agents_check_their_base_law_and_refuse_onnx(tmp_path) -> None:
     with pytest.raises(ValueError, match="with_env"):
         Agent(_Constant(0.0), memory=RESIDUAL).predict(np.zeros(4))
     assert RESIDUAL.stateful and MemorySpec.from_json(RESIDUAL.to_json()) == RESIDUAL
+    # The base law's ride weights: only for a dlqr-family base, only its fields, checked before any run.
+    tuned = MemorySpec(residual="mpc-preview", residual_weights={"acc": 30, "tire": 1e6})
+    assert MemorySpec.from_json(tuned.to_json()) == tuned and tuned.residual_weights == {"acc": 30.0, "tire": 1e6}
+    law = base_law(tuned, gym.make("QuarterCarActive-v0", preview_seconds=0.1))
+    assert (law.name, law.weights.acc, law.weights.tire, law.weights.deflection) == ("mpc-preview", 30.0, 1e6, 1e4)
+    for bad, match in (
+        ({"residual": "lqr", "residual_weights": {"acc": 3}}, "dlqr-family"),
+        ({"residual_weights": {"acc": 3}}, "give residual too"),
+        ({"residual": "dlqr", "residual_weights": {"q1": 3}}, r"unknown residual_weights key\(s\) \['q1'\]"),
+        ({"residual": "dlqr", "residual_weights": {"acc": -3}}, "acc weight must be finite and > 0"),
+        ({"residual": "dlqr", "residual_weights": [3]}, "non-empty JSON object"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            MemorySpec.from_json(bad)
     # Through a policy file: the spec comes back, and the base law is built from the env it is handed.
     env = gym.make("QuarterCarActive-v0", episode_seconds=1.0)
     from stable_baselines3.common.env_util import make_vec_env

@@ -213,6 +213,20 @@ def test_heldout_scores_against_the_reference_rows_it_is_given(tmp_path, benchma
         assert m["peak_rtf"] <= m["max_peak_rtf"]
         assert r["fronts"] == {"f": front}
     assert "(!)" not in capsys.readouterr().out  # no episode ended early: no row is marked
+    # --agent-env-kwargs: the model's episodes get them, the reference rows stay the file's.
+    out2 = tmp_path / "out2.json"
+    argv = ["ppo-residual", "--episodes", "5", "--reference", str(ref), "--out", str(out2)]
+    assert heldout.main([*argv, "--agent-env-kwargs", '{"noise": false}']) == 0
+    quiet = json.loads(out2.read_text())
+    assert quiet["agent_env_kwargs"] == {"noise": False}
+    for name, r in quiet["roads"].items():
+        noisy = json.loads(out.read_text())["roads"][name]
+        assert r["models"]["ppo-residual"]["rms_acc"] != noisy["models"]["ppo-residual"]["rms_acc"]
+        assert r["passive"] == noisy["passive"] and r["fronts"] == noisy["fronts"]
+    for bad, match in (('{"road": "bump"}', "must not set"), ('{"filter": "nope"}', "--agent-env-kwargs")):
+        with pytest.raises(ValueError, match=match):
+            heldout.parse_agent_env_kwargs(bad)
+    capsys.readouterr()
     # A row whose episodes ended early is marked, and the table says its means include them.
     failed = {**road, "passive": {**road["passive"], "failures": 1}}
     ref.write_text(json.dumps({"episodes": 5, "preview_seconds": 0.0, "roads": dict.fromkeys(heldout.ROADS, failed)}))

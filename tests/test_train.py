@@ -451,16 +451,23 @@ def test_a_residual_agent_trains_on_its_base_law_is_evaluated_before_its_first_u
     run = tmp_path / "run"
     args = ["--algo", "ppo", "--total-timesteps", "256", "--out", str(run), "--no-progress", "--eval-freq", "128"]
     args += ["--eval-episodes", "1", *SHORT["ppo"], "-p", "residual=dlqr", "-p", "residual_scale=0.1"]
-    args += ["--env-kwargs", '{"episode_seconds": 0.5, "noise": false}']
+    args += ["-p", 'residual_weights={"acc": 30}', "--env-kwargs", '{"episode_seconds": 0.5, "noise": false}']
     proc = main_in_process(args, capsys)
     assert proc.returncode == 0, proc.stderr[-3000:]
     record = json.loads((run / "config.json").read_text())
-    assert MemorySpec.from_json(record["memory"]) == MemorySpec(residual="dlqr", residual_scale=0.1)
+    spec = MemorySpec(residual="dlqr", residual_scale=0.1, residual_weights={"acc": 30.0})
+    assert MemorySpec.from_json(record["memory"]) == spec
     rows = [json.loads(line) for line in (run / "evaluations.jsonl").read_text().splitlines()]
     assert [r["timesteps"] for r in rows] == [0, 128, 256] and all("outside_limits" in r for r in rows)
-    # Before any update the action layer is zero: the agent is dlqr, to the last digit.
+    # Before any update the action layer is zero: the agent is its base law (dlqr at q1 = 30), to the last digit.
+    from baselines.dlqr import SampledRideWeights
+
     env_kwargs = {"episode_seconds": 0.5, "noise": False}
-    base = evaluate("dlqr", DLQR.from_env, env_kwargs=env_kwargs, episodes=1, seed=1000).summary["rms_acc"]
+    q30 = SampledRideWeights(acc=30.0)
+    base = evaluate("dlqr", lambda env: DLQR.from_env(env, weights=q30), env_kwargs, episodes=1, seed=1000)
+    base = base.summary["rms_acc"]
+    default = evaluate("dlqr", DLQR.from_env, env_kwargs=env_kwargs, episodes=1, seed=1000).summary["rms_acc"]
+    assert abs(default - base) > 1e-4  # the weights reached the base law
     assert rows[0]["rms_acc"] == pytest.approx(base, rel=1e-12)
     assert rows[2]["rms_acc"] != rows[0]["rms_acc"]  # after PPO's first update (at 128 steps) the residual moved
     agent = load_agent(run / "best_model.zip")  # unbound: the evaluation binds it to each env
