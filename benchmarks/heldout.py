@@ -30,12 +30,12 @@ need; the fronts stay those without preview (the classical laws ignore it), and
 law that uses it. ``--agent-env-kwargs`` adds env options to the models'
 episodes only (an agent trained with ``filter="road_free"`` is scored with
 it); the passive, classical and front rows keep the protocol's env, so the
-models are still compared with the protocol's fronts. Each row also counts the episodes whose tire lifted
-(peak |RTF| >= 1, eq. 24 of the paper: both signs count, +1 unloads the wheel
-and -1 doubles its load). A row whose episodes ended early is marked ``(!)``:
-its means include those episodes, whose figures a diverged state makes
-meaningless (the protocol's roads end none early). Over the models (one per training
-seed) it prints the IQM of each figure with a 95 % bootstrap CI
+models are still compared with the protocol's fronts. Each row also counts
+the episodes whose tire lifted (peak |RTF| >= 1, eq. 24 of the paper: both
+signs count, +1 unloads the wheel and -1 doubles its load). A row whose
+episodes ended early is marked ``(!)``: its means include those episodes,
+whose figures a diverged state makes meaningless. Over the models (one per
+training seed) it prints the IQM of each figure with a 95 % bootstrap CI
 (``agents.sweep_stats.interval_estimates``) and the worst model (over the
 ``--sweep`` trials when a sweep is given, the others being reference rows).
 The robustness suite is a separate command (docs/RL.md):

@@ -83,8 +83,8 @@ class QuarterCarVectorEnv(ControllerInterface, VectorEnv):
 
     ## Episode End
 
-    Per car, as in the single env: termination on the travel limit or
-    divergence, truncation at the end of the road or after
+    Per car, as in the single env: termination on the travel limit, the
+    wheel unloading (with ``terminate_on_tire_lift``) or divergence, truncation at the end of the road or after
     ``max_episode_steps`` (the registered limit, 1500, when made with
     ``gym.make_vec``). Autoreset is ``AutoresetMode.NEXT_STEP``: the step after
     a car's episode ended resets that car, ignores its action and returns its
