@@ -34,12 +34,13 @@ def interval_estimates(values: np.ndarray, reps: int, seed: int = 0) -> dict[str
     scores = np.asarray(values, dtype=float).ravel()
     boot = scores[np.random.default_rng(seed).integers(0, scores.size, size=(reps, scores.size))]
     iqm = trim_mean(boot, 0.25, axis=1)  # aggregate_iqm of each resample
+    mean = boot.mean(axis=1)
     lo, hi = 2.5, 97.5
     return {
         "iqm": float(rm.aggregate_iqm(scores)),
         "iqm_ci95": [float(np.percentile(iqm, lo)), float(np.percentile(iqm, hi))],
         "mean": float(scores.mean()),
-        "mean_ci95": [float(np.percentile(boot.mean(axis=1), lo)), float(np.percentile(boot.mean(axis=1), hi))],
+        "mean_ci95": [float(np.percentile(mean, lo)), float(np.percentile(mean, hi))],
     }
 
 

@@ -32,6 +32,7 @@ from baselines import CONTROLLERS, LQR, Passive
 from baselines.dlqr import SampledRideWeights
 from baselines.lqr import RideWeights
 from susp_gym.evaluation import evaluate
+from susp_gym.metrics import tire_lifted
 
 LQR_VALUES = (3.0, 10.0, 20.0, 30.0, 100.0, 300.0, 1000.0, 3000.0)
 
@@ -86,7 +87,7 @@ def row(label: str, result: Any) -> str:
     """One member's line: means over episodes, the largest peak |RTF|, the episodes it reached 1 in, failures."""
     summary = result.summary
     failures = round(summary["failure_rate"] * summary["episodes"])
-    lifted = sum(r["peak_rtf"] >= 1.0 for r in result.episodes)
+    lifted = tire_lifted(result.episodes)
     return (
         f"{label:<22}{summary['rms_acc']:>9.4f}{summary['peak_acc']:>9.4f}"
         f"{summary['peak_rsd']:>9.4f}{summary['peak_rtf']:>9.4f}{failures:>6d}"

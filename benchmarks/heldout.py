@@ -91,6 +91,8 @@ def score_model(name: str, path: str, env_kwargs: dict[str, Any], episodes: int)
 
 def summary_of(res: Any) -> dict[str, Any]:
     """The table row of an evaluation: means, the largest peaks over its episodes, the episodes that ended early."""
+    from susp_gym.metrics import tire_lifted
+
     s = res.summary
     return {
         "rms_acc": s["rms_acc"],
@@ -100,8 +102,7 @@ def summary_of(res: Any) -> dict[str, Any]:
         "max_peak_rsd": s["max_peak_rsd"],
         "peak_rtf": s["peak_rtf"],
         "max_peak_rtf": s["max_peak_rtf"],
-        # |RTF| >= 1, the paper's road-holding limit (eq. 24): at RTF = +1 the wheel unloads
-        "tire_lifted": int(sum(r["peak_rtf"] >= 1.0 for r in res.episodes)),
+        "tire_lifted": tire_lifted(res.episodes),
         "rms_force_rate": s["rms_force_rate"],
         "failures": sum(bool(r["failed"]) for r in res.episodes),
     }
@@ -121,36 +122,38 @@ def road_label(env_kwargs: dict[str, Any]) -> str:
     return f"{label} {json.dumps(rest, sort_keys=True)}" if rest else label
 
 
-def parse_roads(texts: list[str] | None) -> dict[str, dict[str, Any]]:
-    """The ``--road`` options (JSON env kwargs, checked by the env), or the protocol's two roads."""
+def env_kwargs_option(option: str, text: str, example: str, forbidden: dict[str, str]) -> dict[str, Any]:
+    """One JSON env-kwargs option, checked by the env; a key of ``forbidden`` raises with its reason."""
     from susp_gym.cli.train import check_env_kwargs
     from susp_gym.validation import parse_json_object
 
+    kwargs = parse_json_object(option, text, example)
+    for key, why in forbidden.items():
+        if key in kwargs:
+            raise ValueError(f"{option} must not set {key!r}: {why}")
+    check_env_kwargs(option, kwargs)
+    return kwargs
+
+
+def parse_roads(texts: list[str] | None) -> dict[str, dict[str, Any]]:
+    """The ``--road`` options (JSON env kwargs, checked by the env), or the protocol's two roads."""
     if not texts:
         return ROADS
+    why = "give the preview with --preview-seconds, which every road then has"
     roads = {}
     for text in texts:
-        kwargs = parse_json_object("--road", text, '{"road": "iso8608-B", "speed": 30}')
-        if "preview_seconds" in kwargs:
-            raise ValueError("--road: give the preview with --preview-seconds, which every road then has")
-        check_env_kwargs("--road", kwargs)
+        kwargs = env_kwargs_option("--road", text, '{"road": "iso8608-B", "speed": 30}', {"preview_seconds": why})
         roads[road_label(kwargs)] = kwargs
     return roads
 
 
 def parse_agent_env_kwargs(text: str | None) -> dict[str, Any]:
     """``--agent-env-kwargs``: what the models' env adds to each road (not the road, its speed or the preview)."""
-    from susp_gym.cli.train import check_env_kwargs
-    from susp_gym.validation import parse_json_object
-
     if text is None:
         return {}
-    kwargs = parse_json_object("--agent-env-kwargs", text, '{"filter": "road_free"}')
-    clash = sorted(set(kwargs) & {"road", "speed", "road_options", "preview_seconds"})
-    if clash:
-        raise ValueError(f"--agent-env-kwargs must not set {clash}: the roads and the preview are the protocol's")
-    check_env_kwargs("--agent-env-kwargs", kwargs)
-    return kwargs
+    why = "the roads and the preview are the protocol's"
+    forbidden = dict.fromkeys(("road", "speed", "road_options", "preview_seconds"), why)
+    return env_kwargs_option("--agent-env-kwargs", text, '{"filter": "road_free"}', forbidden)
 
 
 def read_reference(

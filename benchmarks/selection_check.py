@@ -129,6 +129,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--episodes must be a positive number of episodes, got {args.episodes}")
     if args.heldout and len(args.heldout) != len(args.sweep):
         parser.error(f"--heldout gives {len(args.heldout)} file(s) for {len(args.sweep)} --sweep(s): one per sweep")
+    from agents.agent import EVALUATED_DIR, model_label
+
     models: dict[str, str] = {m: m for m in args.models}
     heldout: dict[str, dict[str, float]] = {}
     for i, sweep in enumerate(args.sweep):
@@ -140,8 +142,8 @@ def main(argv: list[str] | None = None) -> int:
             label = f"{sweep.name}/{run.name}"
             models[label] = str(run / "best_model.zip")
             if args.evaluated:
-                for kept in sorted((run / "evaluated").glob("*.zip")):
-                    models[f"{label}@{int(kept.stem)}"] = str(kept)
+                for kept in sorted((run / EVALUATED_DIR).glob("*.zip")):
+                    models[f"{sweep.name}/{model_label(kept)}"] = str(kept)
             if scored:
                 heldout[label] = {road: r["models"][run.name]["vs_front"] for road, r in scored.items()}
     if not models:

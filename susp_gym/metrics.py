@@ -199,6 +199,11 @@ def within_limits(rows: Sequence[dict[str, float]]) -> bool:
     return all(not r["failed"] and r["peak_rsd"] < 1 and r["peak_rtf"] < 1 for r in rows)
 
 
+def tire_lifted(rows: Sequence[dict[str, float]]) -> int:
+    """Episodes whose peak |RTF| reached 1, the paper's road-holding limit (eq. 24): +1 unloads the wheel."""
+    return sum(r["peak_rtf"] >= 1.0 for r in rows)
+
+
 def selection_row(rows: Sequence[dict[str, float]]) -> dict[str, Any]:
     """The selection figures of one model's selection episodes (``episode_metrics`` rows), as train.py logs them.
 
