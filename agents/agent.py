@@ -34,6 +34,7 @@ from agents.features import (
     AgentMemory,
     MemorySpec,
     base_law,
+    check_observation,
     feature_matrix,
     features,
     own_columns,
@@ -93,7 +94,11 @@ class Agent:
         self.name = name
 
     def with_env(self, env: Any) -> Agent:
-        """This agent for ``env``: a residual agent's base law built from its nominal model; others: itself."""
+        """This agent for ``env``: a residual agent's base law built from its nominal model; others: itself.
+
+        An env whose observation is not the agent's (another filter, another preview) raises ``ValueError``.
+        """
+        check_observation(self.memory, env, self.name)
         if self.memory.residual is None:
             return self
         out = copy.copy(self)
@@ -339,9 +344,13 @@ def load_agent(name_or_path: str | Path, env: Any = None, device: str = "cpu", t
 
 
 def record_memory(record: dict[str, Any]) -> MemorySpec:
-    """The agent memory of a training record: its ``memory`` entry, else its hyperparameters and env ``dt``."""
-    if isinstance(record.get("memory"), dict):
-        return MemorySpec.from_json(record["memory"])
-    hp = record.get("hyperparams") if isinstance(record.get("hyperparams"), dict) else {}
+    """The agent memory of a training record: its ``memory`` entry, else its hyperparameters and env ``dt``.
+
+    The filter, which records before it was kept in ``memory`` lack, is the training env's.
+    """
     env_kwargs = record.get("env_kwargs") if isinstance(record.get("env_kwargs"), dict) else {}
-    return MemorySpec.from_json(hp, dt=env_kwargs.get("dt"))
+    filter_mode = env_kwargs.get("filter")
+    if isinstance(record.get("memory"), dict):
+        return MemorySpec.from_json(record["memory"], filter=filter_mode)
+    hp = record.get("hyperparams") if isinstance(record.get("hyperparams"), dict) else {}
+    return MemorySpec.from_json(hp, dt=env_kwargs.get("dt"), filter=filter_mode)

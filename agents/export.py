@@ -18,7 +18,7 @@ exported recurrent network's is: inputs ``observation`` (n, 4), ``history``
 (n, 1), the last applied action (zeros at an episode's start); outputs
 ``action`` (n, 1), the applied (filtered) action, which is the next
 ``previous_action``, and ``next_history``. The spec is in the file's metadata
-(``susp_gym_memory``, also written for a stateless agent with a preview);
+(``susp_gym_memory``, also written for a stateless agent with a preview or the road-free filter);
 :class:`OnnxAgent` carries the state through SB3's
 ``state`` argument exactly as :class:`agents.agent.Agent` does.
 """
@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.features import DEFAULT_FEATURES, MemorySpec, feature_matrix, own_columns
+from agents.features import DEFAULT_FEATURES, MemorySpec, check_observation, feature_matrix, own_columns
 
 ONNX_NEED = "ONNX policies need onnx and onnxruntime: pip install -e '.[onnx]'"
 INPUT_NAME = "observation"
@@ -149,7 +149,7 @@ def export_onnx(agent: Any, out: Path) -> Path:
             dynamic_axes={name: {0: "batch"} for name in (*inputs, *outputs)},
             dynamo=False,
         )
-    if stateful or preview:
+    if stateful or (spec is not None and spec.observation_kwargs()):  # a preview or another filter: say so
         import onnx
 
         model = onnx.load(str(tmp))
@@ -225,7 +225,9 @@ class OnnxAgent:
         return (action[0] if obs.ndim == 1 else action), state
 
     def with_env(self, env: Any) -> OnnxAgent:
-        """Itself: an ONNX policy needs nothing of the env (residual agents are not exported)."""
+        """Itself (residual agents are not exported); an env whose observation is not the agent's raises."""
+        if self.memory is not None:
+            check_observation(self.memory, env, self.name)
         return self
 
     def _predict_with_memory(self, obs: np.ndarray, state: Any, episode_start: Any) -> tuple[np.ndarray, Any]:

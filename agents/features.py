@@ -142,6 +142,8 @@ def feature_space(obs_space: spaces.Box, kind: str = DEFAULT_FEATURES) -> spaces
 
 # The env's default control period, s (susp_gym.envs.config.DEFAULT_DT; not imported: this module stays light).
 DEFAULT_DT = 0.01
+# The env's filter modes, the paper's first (susp_gym.envs.config.FILTER_MODES; likewise not imported).
+FILTER_MODES = ("known_road", "road_free")
 
 
 @dataclass(frozen=True)
@@ -160,6 +162,8 @@ class MemorySpec:
             ``mpc-preview``); None: the law's own defaults.
         preview: Road-preview samples after the estimate in each observation (the env's ``preview_steps``;
             0: none). The network sees them as ``p_j / PREVIEW_SCALE`` after the estimate's features.
+        filter: The filter whose estimate the observation is (the training env's ``filter``): the agent
+            drives only envs with the same one (:meth:`observation_kwargs`).
     """
 
     history: int = 1
@@ -170,6 +174,7 @@ class MemorySpec:
     residual_scale: float = 0.25
     residual_weights: dict[str, float] | None = None
     preview: int = 0
+    filter: str = FILTER_MODES[0]
 
     def __post_init__(self) -> None:
         if isinstance(self.history, bool) or not isinstance(self.history, (int, np.integer)) or self.history < 1:
@@ -210,6 +215,17 @@ class MemorySpec:
         if isinstance(p, bool) or not isinstance(p, (int, np.integer)) or p < 0:
             raise ValueError(f"preview must be an integer >= 0 (road-preview samples), got {p!r}")
         object.__setattr__(self, "preview", int(p))
+        if self.filter not in FILTER_MODES:
+            raise ValueError(f"filter must be one of {list(FILTER_MODES)}, got {self.filter!r}")
+
+    def observation_kwargs(self) -> dict[str, Any]:
+        """The env options the agent's observation needs beyond the defaults: its preview, its filter."""
+        out: dict[str, Any] = {}
+        if self.preview:
+            out["preview_seconds"] = self.preview * self.dt
+        if self.filter != FILTER_MODES[0]:
+            out["filter"] = self.filter
+        return out
 
     @property
     def stateful(self) -> bool:
@@ -237,13 +253,16 @@ class MemorySpec:
         return asdict(self)
 
     @classmethod
-    def from_json(cls, data: Any, dt: float | None = None, preview: int | None = None) -> MemorySpec:
+    def from_json(
+        cls, data: Any, dt: float | None = None, preview: int | None = None, filter: str | None = None
+    ) -> MemorySpec:
         """From :meth:`to_json`'s dict or a config's hyperparameters (other keys ignored; missing: defaults).
 
         Args:
             data: A dict, or None for the defaults.
             dt: The control period, if ``data`` does not say it (a config's hyperparameters do not).
             preview: The env's road-preview samples, if ``data`` does not say them (likewise).
+            filter: The env's filter, if ``data`` does not say it (likewise; records before it was kept).
         """
         data = data or {}
         if not isinstance(data, dict):
@@ -257,6 +276,7 @@ class MemorySpec:
             residual_scale=data.get("residual_scale", 0.25),
             residual_weights=data.get("residual_weights"),
             preview=data.get("preview", 0 if preview is None else preview),
+            filter=data.get("filter", FILTER_MODES[0] if filter is None else filter),
         )
 
 
@@ -284,6 +304,27 @@ def ride_weights(weights: Any) -> Any:
     if unknown:
         raise ValueError(f"unknown residual_weights key(s) {unknown}; allowed: {allowed}")
     return SampledRideWeights(**weights)
+
+
+def check_observation(spec: MemorySpec, env: Any, name: str = "the agent") -> None:
+    """``ValueError`` if ``env``'s observation is not the one the agent was trained on (its filter, its preview).
+
+    An estimate of the other filter has the same shape and bounds, so without this check the agent would
+    act on the wrong quantities without any error.
+    """
+    base = env.unwrapped if hasattr(env, "unwrapped") else env
+    mode = getattr(base, "filter_mode", FILTER_MODES[0])
+    if mode != spec.filter:
+        raise ValueError(
+            f"{name} observes the {spec.filter!r} filter's estimate, this env's filter is {mode!r}: "
+            f"make the env with filter={spec.filter!r}"
+        )
+    steps = getattr(base, "preview_steps", 0)
+    if spec.preview and steps != spec.preview:
+        raise ValueError(
+            f"{name} sees {spec.preview} road-preview samples, this env gives {steps}: make the env with "
+            f"preview_seconds={spec.preview * spec.dt:g}"
+        )
 
 
 def base_law(spec: MemorySpec, env: Any) -> Any:

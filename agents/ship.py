@@ -65,7 +65,8 @@ def ship(
 ) -> dict[str, Any]:
     """Ship ``run_dir/model_file`` as agent ``name``; returns the record written to ``<name>.json``.
 
-    ``env_kwargs`` is the env of the recorded evaluation (None: the paper road).
+    ``env_kwargs`` is the env of the recorded evaluation (None: the paper road), to which the preview
+    and filter the agent observes are added where it does not set them.
     """
     from susp_gym.evaluation import evaluate
     from susp_gym.metrics import selection_key
@@ -80,7 +81,7 @@ def ship(
     log = run_dir / "evaluations.jsonl"
     if log.is_file():
         evals = [json.loads(line) for line in log.read_text().splitlines()]
-    score_kwargs = dict(env_kwargs or {})
+    score_kwargs = {**agent.memory.observation_kwargs(), **(env_kwargs or {})}  # the preview and filter it observes
     res = evaluate(name, lambda env: load_agent(dst, env), env_kwargs=score_kwargs, episodes=episodes, seed=0)
     evaluation = {k: res.summary[k] for k in REPORT_KEYS}
     evaluation.update({f"{k}_std": res.summary[f"{k}_std"] for k in REPORT_KEYS if f"{k}_std" in res.summary})

@@ -381,7 +381,7 @@ class MPCPreview(MPC):
     """
 
     name = "mpc-preview"
-    requires_preview = True  # evaluate.py --policy all leaves it out on an env without preview
+    requires_preview = True  # evaluate.py adds a 0.5 s preview to an env without one (observation_options)
 
     def __init__(self, params: QuarterCarParams, dt: float, max_force: float, **kwargs: Any) -> None:
         if not kwargs.pop("preview", True):

@@ -9,7 +9,7 @@ from the same code.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import gymnasium as gym
@@ -97,6 +97,7 @@ class EvaluationResult:
     episodes: list[dict[str, float]]
     summary: dict[str, float]
     trajectory: Trajectory
+    env_kwargs: dict[str, Any] = field(default_factory=dict)  # the env's gym.make options
 
 
 def run_episodes(
@@ -186,7 +187,9 @@ def evaluate(
         if first is None:
             first = traj
     assert first is not None
-    return EvaluationResult(name=name, episodes=rows, summary=aggregate(rows), trajectory=first)
+    return EvaluationResult(
+        name=name, episodes=rows, summary=aggregate(rows), trajectory=first, env_kwargs=dict(env_kwargs or {})
+    )
 
 
 def rollout_batch(envs: Any, policy: Policy, seed: int | Sequence[int], deterministic: bool = True) -> list[Trajectory]:

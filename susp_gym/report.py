@@ -50,11 +50,14 @@ def table_rows(
 
     ``meta`` (e.g. ``{"road": "ISO 8608 class C at 20 m/s"}``) is repeated in every row. ``paper_row``
     names the paper's Table 3 row to compare with, and is ``None`` off the paper's road (``paper_road=False``).
+    ``env_kwargs`` is the row's own env (policies whose observation needs a preview or another filter
+    drive an env with those options added).
     """
     rows = []
     for res in results:
         paper = PAPER_ROW_FOR_POLICY.get(res.name) if paper_road else None
-        rows.append({"policy": res.name, **(meta or {}), "paper_row": paper, **res.summary})
+        row = {"policy": res.name, **(meta or {}), "env_kwargs": res.env_kwargs, "paper_row": paper}
+        rows.append({**row, **res.summary})
     return rows
 
 
@@ -152,6 +155,13 @@ def format_table2(result: EvaluationResult, show_paper: bool = True) -> str:
     return "\n".join(lines)
 
 
+def _csv_cell(value: Any) -> Any:
+    """A CSV cell: empty for None, JSON for a dict (a row's env kwargs), the value otherwise."""
+    if value is None:
+        return ""
+    return json.dumps(value, sort_keys=True) if isinstance(value, dict) else value
+
+
 def write_metrics(
     results: Sequence[EvaluationResult],
     out_dir: Path,
@@ -178,5 +188,5 @@ def write_metrics(
         writer = csv.DictWriter(f, fieldnames=columns)
         writer.writeheader()
         for row in rows:
-            writer.writerow({k: ("" if row.get(k) is None else row.get(k)) for k in columns})
+            writer.writerow({k: _csv_cell(row.get(k)) for k in columns})
     return [json_path, csv_path]

@@ -181,6 +181,7 @@ def run_suite(
     env_id: str = "QuarterCarActive-v0",
     progress: Callable[[int], None] | None = None,
     batch_size: int | None = DEFAULT_BATCH,
+    policy_env_kwargs: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> RobustnessResult:
     """Run every policy on the same ``episodes`` seeded draws and roads.
 
@@ -196,10 +197,15 @@ def run_suite(
         progress: Called with the number of policy-episodes just finished.
         batch_size: Cars per batched env (the env's ``vector_entry_point``), which gives the
             same episodes as the single env, faster; ``None`` runs the single env episode by episode.
+        policy_env_kwargs: Options added to one policy's env (what its observation needs: a road
+            preview, another filter); the draws, roads and noise stay the same.
     """
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     kwargs = check_suite_options(roads, env_kwargs, randomize)
+    extra = {n: dict(v) for n, v in (policy_env_kwargs or {}).items() if v}
+    for added in extra.values():
+        check_suite_options(roads, {**kwargs, **added}, randomize)
     if REFERENCE not in policies:
         raise ValueError(f"policies must include {REFERENCE!r}, the reference; got {sorted(policies)}")
     names = [REFERENCE, *(n for n in policies if n != REFERENCE)]
@@ -219,7 +225,8 @@ def run_suite(
         used_vector |= batch_size is not None and len(index) > 1 and gym.spec(env_id).vector_entry_point is not None
         for name in names:
             t0 = time.perf_counter()
-            trajs = run_episodes(policies[name], [seed + i for i in index], env_kwargs_j, env_id, progress, batch_size)
+            run_kwargs = {**env_kwargs_j, **extra.get(name, {})}
+            trajs = run_episodes(policies[name], [seed + i for i in index], run_kwargs, env_id, progress, batch_size)
             for i, traj in zip(index, trajs, strict=True):
                 m = episode_metrics(traj)
                 rec = records[i]
@@ -239,6 +246,7 @@ def run_suite(
         "env_kwargs": {
             k: repr(v) if not isinstance(v, (int, float, str, bool, list)) else v for k, v in kwargs.items()
         },
+        "policy_env_kwargs": extra,
         "metrics": list(SUITE_METRICS),
         "cvar_alpha": CVAR_ALPHA,
         "reference": REFERENCE,
@@ -395,6 +403,7 @@ def run_cli(
     env_kwargs: Mapping[str, Any] | None,
     out_dir: str | Path,
     progress: bool = True,
+    policy_env_kwargs: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> RobustnessResult:
     """What ``python evaluate.py --suite robustness`` does: run, print the table, write json and plot."""
     from tqdm import tqdm
@@ -412,7 +421,13 @@ def run_cli(
         mininterval=0.1 if interactive else 30.0,
     ) as bar:
         result = run_suite(
-            policies, episodes=episodes, seed=seed, roads=roads, env_kwargs=env_kwargs, progress=bar.update
+            policies,
+            episodes=episodes,
+            seed=seed,
+            roads=roads,
+            env_kwargs=env_kwargs,
+            progress=bar.update,
+            policy_env_kwargs=policy_env_kwargs,
         )
     result.config["wall_seconds"] = round(time.perf_counter() - start, 1)
     print(format_table(result))

@@ -121,9 +121,9 @@ def test_sac_and_ppo_are_shipped_with_their_records() -> None:
 
 
 def _paper_road_for(name: str) -> dict:
-    """The paper road with the road preview shipped agent ``name`` was trained with (if any)."""
+    """The paper road with the road preview and filter shipped agent ``name`` was trained with (if any)."""
     trained = json.loads((TRAINED_DIR / f"{name}.json").read_text())["env_kwargs"]
-    return {"preview_seconds": trained["preview_seconds"]} if trained.get("preview_seconds") else {}
+    return {k: trained[k] for k in ("preview_seconds", "filter") if trained.get(k)}
 
 
 @pytest.mark.parametrize("name", shipped_agents())
@@ -136,10 +136,18 @@ def test_shipped_agent_loads_and_acts_within_bounds(name: str) -> None:
     actions, _ = agent.predict(obs, deterministic=True)
     assert actions.shape == (32, 1)
     assert np.all(np.isfinite(actions)) and np.all(np.abs(actions) <= 1)
+    # An MPC base law solves its QP to OSQP's tolerance (1e-5, baselines/mpc.py) from a solver whose
+    # step size adapts from solve to solve, so a repeat agrees to that tolerance; the other laws are closed-form.
+    from baselines.mpc import MPC
+
+    mpc_base = isinstance(agent.base, MPC)
     again, _ = agent.predict(obs, deterministic=True)
-    np.testing.assert_array_equal(actions, again)
+    if mpc_base:
+        np.testing.assert_allclose(again, actions, rtol=0, atol=5e-5)
+    else:
+        np.testing.assert_array_equal(actions, again)
     single, _ = agent.predict(obs[0], deterministic=True)
-    np.testing.assert_allclose(single, actions[0], rtol=1e-6)
+    np.testing.assert_allclose(single, actions[0], rtol=5e-5 if mpc_base else 1e-6, atol=5e-5 if mpc_base else 0)
 
     env = gym.make("QuarterCarActive-v0", **kwargs)
     o, _ = env.reset(seed=7)
@@ -368,15 +376,22 @@ def test_shipped_agents_act_as_recorded_before_the_memory_options() -> None:
 
 def test_memory_spec_defaults_checks_and_json() -> None:
     from agents.features import DEFAULT_DT as FEATURES_DT
-    from susp_gym.envs.config import DEFAULT_DT
+    from agents.features import FILTER_MODES as FEATURES_FILTERS
+    from susp_gym.envs.config import DEFAULT_DT, FILTER_MODES
 
-    assert FEATURES_DT == DEFAULT_DT
+    assert FEATURES_DT == DEFAULT_DT and FEATURES_FILTERS == FILTER_MODES
+    assert MemorySpec().observation_kwargs() == {} and MemorySpec().filter == "known_road"
+    seer = MemorySpec(preview=50, filter="road_free")
+    assert seer.observation_kwargs() == {"preview_seconds": 0.5, "filter": "road_free"}
+    assert MemorySpec.from_json(seer.to_json(), filter="known_road") == seer  # the spec's own filter wins
+    assert MemorySpec.from_json({}, filter="road_free").filter == "road_free"  # a record from before it was kept
     spec = MemorySpec()
     assert not spec.stateful and spec.n_inputs() == 4 and spec.filter_gain == 1.0
     assert MEMORY.stateful and MEMORY.n_inputs() == 13 and MEMORY.n_inputs("relative") == 10
     assert MemorySpec.from_json(MEMORY.to_json()) == MEMORY
     assert MemorySpec.from_json({"history": 2, "learning_rate": 1e-3}, dt=0.005) == MemorySpec(history=2, dt=0.005)
     for bad, match in [
+        ({"filter": "none"}, r"filter must be one of \['known_road', 'road_free'\]"),
         ({"history": 0}, "history must be an integer >= 1"),
         ({"history": 2.5}, "history"),
         ({"previous_action": 1}, "previous_action must be true or false"),
@@ -730,3 +745,45 @@ def test_an_agent_without_preview_ignores_the_preview_an_env_gives(name: str, tm
             gym.make("QuarterCarActive-v0", **with_preview), load_agent(tmp_path / "a.onnx"), seed=3
         ).force
         np.testing.assert_allclose(onnx_forces, forces, rtol=0, atol=0.01)
+
+
+def test_an_agent_drives_only_the_observation_it_was_trained_on() -> None:
+    from agents.agent import record_memory
+
+    # The road-free filter's estimate has the shape and bounds of the known-road one: only this check tells them apart.
+    tire = {"preview_seconds": 0.5, "filter": "road_free"}
+    assert (
+        gym.make("QuarterCarActive-v0", **tire).observation_space
+        == gym.make("QuarterCarActive-v0", preview_seconds=0.5).observation_space
+    )
+    agent = load_agent("ppo-preview-tire")
+    assert agent.memory.observation_kwargs() == tire
+    with pytest.raises(ValueError, match="observes the 'road_free' filter's estimate, this env's filter is 'known_"):
+        agent.with_env(gym.make("QuarterCarActive-v0", preview_seconds=0.5))
+    with pytest.raises(ValueError, match=r"sees 50 road-preview samples, this env gives 0: .*preview_seconds=0\.5"):
+        agent.with_env(gym.make("QuarterCarActive-v0", filter="road_free"))
+    with pytest.raises(ValueError, match="observes the 'known_road' filter's estimate, this env's filter is 'road_"):
+        load_agent("ppo-preview", gym.make("QuarterCarActive-v0", **tire))
+    bound = agent.with_env(gym.make("QuarterCarActive-v0", **tire))
+    assert bound.base is not None and bound.base.filter_mode == "road_free"
+    # A run record from before the memory kept the filter: the training env's filter is the agent's.
+    old = {"memory": {"residual": "dlqr", "preview": 50}, "env_kwargs": tire}
+    assert record_memory(old).filter == "road_free"
+    assert record_memory({"memory": {"residual": "dlqr"}, "env_kwargs": {}}).filter == "known_road"
+
+
+def test_an_exported_road_free_agent_carries_its_filter_and_refuses_the_other(tmp_path) -> None:
+    import copy
+
+    from agents.export import OnnxAgent, export_onnx
+
+    agent = copy.copy(load_agent("ppo"))
+    agent.memory = MemorySpec(filter="road_free")  # stateless: the metadata is written for the filter alone
+    out = export_onnx(agent, tmp_path / "free.onnx")
+    onnx_agent = OnnxAgent(out)
+    assert onnx_agent.memory == MemorySpec(filter="road_free")
+    assert onnx_agent.with_env(gym.make("QuarterCarActive-v0", filter="road_free")) is onnx_agent
+    with pytest.raises(ValueError, match="free observes the 'road_free' filter's estimate"):
+        onnx_agent.with_env(gym.make("QuarterCarActive-v0"))
+    plain = OnnxAgent(export_onnx(load_agent("ppo"), tmp_path / "plain.onnx"))
+    assert plain.memory is None and plain.with_env(gym.make("QuarterCarActive-v0", filter="road_free")) is plain

@@ -34,20 +34,25 @@ def test_policy_all_out_dir_writes_every_file(tmp_path, capsys):
     )
     assert code == 0
     printed = capsys.readouterr().out
-    # 'all' leaves out what the env cannot run: mpc-preview and ppo-preview on an env without road preview.
-    expected = [
-        n
-        for n in evaluate.policy_names()
-        if not getattr(CONTROLLERS.get(n), "requires_preview", False) and n != "ppo-preview"
-    ]
-    assert "ppo-preview" in evaluate.policy_names()
+    # 'all' is every policy: those whose observation needs a road preview drive the same env with one added.
+    expected = evaluate.policy_names()
+    seers = {n for n in expected if getattr(CONTROLLERS.get(n), "requires_preview", False)} | {"ppo-preview"}
+    assert "ppo-preview-tire" in expected
+    assert seers <= set(expected) and "mpc-preview" in seers
     for name in expected:
         if name in CONTROLLERS:
             assert name in printed
     assert "paper pismc" in printed and "paper lqr" in printed and "paper passive" in printed
+    assert 'mpc-preview, ppo-preview: on the same road, car and noise seeds with {"preview_seconds": 0.5}' in printed
+    assert 'ppo-preview-tire: on the same road, car and noise seeds with {"filter": "road_free", "preview' in printed
 
     rows = json.loads((out / "metrics.json").read_text())
     assert [r["policy"] for r in rows] == expected  # controllers, then shipped agents
+    for row in rows:
+        added = {"preview_seconds": 0.5} if row["policy"] in seers else {}
+        if row["policy"] == "ppo-preview-tire":  # the shipped agent trained on the road-free filter
+            added = {"preview_seconds": 0.5, "filter": "road_free"}
+        assert row["env_kwargs"] == {"episode_seconds": 2.0, **added}, row["policy"]
     for row in rows:
         assert row["episodes"] == 2
         for key in (*TABLE3_KEYS, "peak_force", "failure_rate"):
@@ -94,27 +99,43 @@ def test_resolve_policy_and_errors():
         evaluate.main(["--env-kwargs", "[1]", "--no-progress"])
 
 
-def test_all_skips_a_shipped_agent_trained_with_a_preview_the_env_does_not_give(tmp_path, monkeypatch, capsys):
+def test_a_shipped_agent_gets_the_preview_and_filter_it_observes_and_a_clash_is_refused(tmp_path, monkeypatch, capsys):
     import agents.agent
 
     (tmp_path / "seer.zip").write_bytes(b"")  # only its record is read to decide
     (tmp_path / "seer.json").write_text(json.dumps({"env_kwargs": {"road": "mix", "preview_seconds": 0.5}}))
+    (tmp_path / "free.zip").write_bytes(b"")
+    free = {"road": "mix", "preview_seconds": 0.5, "filter": "road_free"}
+    (tmp_path / "free.json").write_text(json.dumps({"env_kwargs": free}))
     (tmp_path / "blind.zip").write_bytes(b"")
     (tmp_path / "blind.json").write_text(json.dumps({"env_kwargs": {"road": "mix"}}))
     monkeypatch.setattr(agents.agent, "TRAINED_DIR", tmp_path)
-    plain = evaluate.parse_policies("all", {})
-    assert "blind" in plain and "seer" not in plain and "mpc-preview" not in plain
-    assert "seer: it sees a 0.5 s road preview" in capsys.readouterr().err
-    ahead = evaluate.parse_policies("all", {"preview_seconds": 0.5})
-    assert {"blind", "seer", "mpc-preview"} <= set(ahead)
+    assert evaluate.observation_options("blind", {}) == {}
+    assert evaluate.observation_options("seer", {}) == {"preview_seconds": 0.5}
+    assert evaluate.observation_options("free", {}) == {"preview_seconds": 0.5, "filter": "road_free"}
+    assert evaluate.observation_options("free", {"preview_seconds": 0.5}) == {"filter": "road_free"}
+    assert evaluate.observation_options("mpc-preview", {}) == {"preview_seconds": 0.5}
+    assert evaluate.observation_options("mpc-preview", {"preview_seconds": 0.3}) == {}
+    assert evaluate.observation_options("dlqr", {"filter": "road_free"}) == {}
+    assert {"blind", "seer", "free", "mpc-preview"} <= set(evaluate.parse_policies("all", {}))
+    # An env that sets the option otherwise: 'all' leaves the agent out with a note, a named one is an error.
     assert "seer" not in evaluate.parse_policies("all", {"preview_seconds": 0.3})
-    with pytest.raises(SystemExit):  # named explicitly on an env without its preview: a one-line error
-        evaluate.main(["--policy", "seer", "--episodes", "1", "--no-progress"])
+    assert "seer: seer observes a 0.5 s road preview" in capsys.readouterr().err
+    assert "free" not in evaluate.parse_policies("all", {"filter": "known_road"})
+    with pytest.raises(SystemExit):
+        evaluate.main(
+            ["--policy", "free", "--episodes", "1", "--no-progress", "--env-kwargs", '{"filter": "known_road"}']
+        )
     err = capsys.readouterr().err
-    assert "seer sees a 0.5 s road preview: give '{\"preview_seconds\": 0.5}' in --env-kwargs" in err
-    with pytest.raises(SystemExit):  # on a front too
+    want = '\'{"preview_seconds": 0.5, "filter": "road_free"}\' in --env-kwargs'
+    assert f"free observes a 0.5 s road preview and the 'road_free' filter's estimate: give {want}" in err
+    with pytest.raises(SystemExit):
+        evaluate.main(["--policy", "seer", "--episodes", "1", "--no-progress", "--env-kwargs", '{"dt": 0.02}'])
+    assert "seer observes a 0.5 s road preview" in capsys.readouterr().err  # 25 samples at 20 ms, not its 50
+    with pytest.raises(SystemExit):  # a front's members share one env: a needed option is an error there
         evaluate.main(["--front", "dlqr,seer", "--episodes", "1", "--no-progress"])
-    assert "seer sees a 0.5 s road preview" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "seer observes a 0.5 s road preview: a front's members share one env" in err
 
 
 def test_evaluation_covers_the_whole_road_at_a_shorter_control_period():

@@ -206,6 +206,27 @@ def test_batched_suite_equals_single_env_suite() -> None:
     assert batched.to_json()["episodes"] == single.to_json()["episodes"]
 
 
+def test_a_policy_given_its_own_env_options_drives_the_same_draws_roads_and_noise() -> None:
+    from baselines import CONTROLLERS
+    from susp_gym.robustness import run_suite
+
+    kwargs = {"episode_seconds": 1.0}
+    seer = {"preview_seconds": 0.5, "filter": "road_free"}
+    pols = {"passive": CONTROLLERS["passive"].from_env, "dlqr": CONTROLLERS["dlqr"].from_env}
+    own = run_suite(pols, episodes=3, seed=5, roads=("paper", "iso8608-C"), env_kwargs=kwargs,
+                    policy_env_kwargs={"dlqr": seer})  # fmt: skip
+    whole = run_suite(pols, episodes=3, seed=5, roads=("paper", "iso8608-C"), env_kwargs={**kwargs, **seer})
+    plain = run_suite(pols, episodes=3, seed=5, roads=("paper", "iso8608-C"), env_kwargs=kwargs)
+    assert own.config["policy_env_kwargs"] == {"dlqr": seer}
+    for ep_own, ep_whole, ep_plain in zip(own.episodes, whole.episodes, plain.episodes, strict=True):
+        assert ep_own["dlqr"] == ep_whole["dlqr"]  # the options reach that policy's env
+        assert ep_own["passive"] == ep_plain["passive"] == ep_whole["passive"]  # passive ignores the observation
+        assert ep_own["params"] == ep_plain["params"]
+        assert ep_own["dlqr"] != ep_plain["dlqr"]  # and they change what dlqr does
+    with pytest.raises(ValueError, match="filter must be one of"):
+        run_suite(pols, episodes=1, env_kwargs=kwargs, policy_env_kwargs={"dlqr": {"filter": "none"}})
+
+
 def test_suite_episodes_run_to_the_end_of_a_road_longer_than_the_time_limit() -> None:
     # 16 s at 100 Hz is 1600 steps, past the registered TimeLimit of 1500: the suite must run the
     # whole road, as evaluate() does (it once stopped every episode at 1500 steps).

@@ -502,6 +502,12 @@ def test_an_agent_trained_with_the_road_preview_sees_it_and_is_selected_on_an_en
     with pytest.raises(ValueError, match="the selection env gives 0 road-preview samples"):
         argv = ["--env-kwargs", json.dumps(env_kwargs), "--eval-env-kwargs", '{"episode_seconds": 0.5}']
         train.config_from_args(train.build_parser().parse_args(argv), argv)
+    free = {**env_kwargs, "filter": "road_free"}
+    with pytest.raises(ValueError, match="the selection env's filter is 'known_road', the training env's 'road_free'"):
+        argv = ["--env-kwargs", json.dumps(free), "--eval-env-kwargs", json.dumps(env_kwargs)]
+        train.config_from_args(train.build_parser().parse_args(argv), argv)
+    cfg = train.config_from_args(train.build_parser().parse_args(["--env-kwargs", json.dumps(free)]), [])
+    assert train.memory_spec(cfg).filter == "road_free"
 
 
 def test_the_best_model_ends_fewest_episodes_early_then_leaves_the_limits_least_then_has_the_lowest_rms() -> None:

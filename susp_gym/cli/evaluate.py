@@ -10,7 +10,10 @@
     python evaluate.py --front lqr,sac,ppo --front-values lqr=10,100,1000 --out fronts
 
 Every policy goes through :func:`susp_gym.evaluation.evaluate`: the same env, the
-same noise seeds (``seed, seed + 1, ...``), the same metrics. ``--out DIR`` writes
+same noise seeds (``seed, seed + 1, ...``), the same metrics. A policy whose
+observation needs more than the env gives (a road preview; a saved agent's
+filter) drives the same road, car and noise with those options added
+(:func:`observation_options`), and a note under the table says so. ``--out DIR`` writes
 ``metrics.json`` and ``metrics.csv`` (mean and standard deviation over episodes per
 policy) and the paper's Figures 2-6 as PNG (first episode of each policy).
 ``--road`` and ``--speed`` choose the road (``docs/ROADS_AND_COMFORT.md``); the
@@ -33,6 +36,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import json
 import math
 import sys
 from collections.abc import Callable
@@ -44,6 +48,7 @@ import gymnasium as gym
 import susp_gym  # noqa: F401  (registers the env)
 from agents import load_agent, shipped_agents
 from baselines import CONTROLLERS
+from baselines.mpc import DEFAULT_PREVIEW_HORIZON
 from susp_gym import fronts, oracle, robustness
 from susp_gym.envs.config import EnvConfig
 from susp_gym.evaluation import EvaluationResult, Policy, evaluate
@@ -123,8 +128,8 @@ def parse_policies(text: str, env_kwargs: dict[str, Any] | None = None) -> list[
     """``all`` or a comma-separated list of names, in the given order, without repeats.
 
     ``all`` leaves the shipped agents out, with a note, when torch or stable-baselines3 is missing;
-    given the env kwargs, also the policies whose road preview the env does not give
-    (:func:`preview_problem`; a note for agents), and the controllers whose optional packages
+    given the env kwargs, also the policies whose observation clashes with them
+    (:func:`observation_options`; a note for agents), and the controllers whose optional packages
     are missing (mpc: osqp).
     """
     if text == "all":
@@ -141,50 +146,100 @@ def parse_policies(text: str, env_kwargs: dict[str, Any] | None = None) -> list[
     return list(dict.fromkeys(names))
 
 
-def preview_problem(name: str, env_kwargs: dict[str, Any]) -> str | None:
-    """Why policy ``name`` cannot drive an env with these options for want of its road preview, or None.
-
-    A controller with ``requires_preview`` needs ``preview_seconds > 0``; a saved agent trained
-    with a preview needs the same number of samples. The reason reads after the policy's name.
-    """
-    cls = CONTROLLERS.get(name)
-    if cls is not None:
-        if getattr(cls, "requires_preview", False) and not env_kwargs.get("preview_seconds"):
-            return "needs road preview: give preview_seconds > 0 in --env-kwargs"
-        return None
+def _trained_env(name: str) -> EnvConfig | None:
+    """The training env of a shipped agent or a saved ``.zip`` model (from its record), else None."""
     from agents.agent import read_training_record, resolve_model_path
 
     if not (name in shipped_agents() or (name.endswith(".zip") and Path(name).is_file())):
         return None  # ONNX files check their input width themselves; unknown names fail in resolve_policy
-    trained = EnvConfig.from_kwargs(dict(read_training_record(resolve_model_path(name)).get("env_kwargs") or {}))
-    if trained.preview_steps and EnvConfig.from_kwargs(dict(env_kwargs)).preview_steps != trained.preview_steps:
-        return (
-            f"sees a {trained.preview_seconds:g} s road preview: give "
-            f"'{{\"preview_seconds\": {trained.preview_seconds:g}}}' in --env-kwargs"
-        )
-    return None
+    return EnvConfig.from_kwargs(dict(read_training_record(resolve_model_path(name)).get("env_kwargs") or {}))
 
 
-def check_preview(names: list[str], env_kwargs: dict[str, Any]) -> None:
-    """``ValueError`` naming the first policy in ``names`` whose road preview the env does not give."""
-    for n in names:
-        why = preview_problem(n, env_kwargs)
-        if why is not None:
-            raise ValueError(f"{n} {why}")
+def _describe(options: dict[str, Any]) -> str:
+    """What an observation's env options give, in words: ``a 0.5 s road preview and the 'road_free' filter``."""
+    parts = []
+    if "preview_seconds" in options:
+        parts.append(f"a {options['preview_seconds']:g} s road preview")
+    if "filter" in options:
+        parts.append(f"the {options['filter']!r} filter's estimate")
+    return " and ".join(parts)
+
+
+def observation_options(name: str, env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """The env options policy ``name``'s observation needs that ``env_kwargs`` does not give (``{}``: none).
+
+    A controller with ``requires_preview`` needs a road preview (``mpc.DEFAULT_PREVIEW_HORIZON`` when none is
+    given); a saved agent needs the preview and the filter it was trained with. The policy then drives the same
+    road, car and noise seeds with these options added. ``ValueError`` when ``env_kwargs`` sets one of them to
+    something else.
+    """
+    cfg = EnvConfig.from_kwargs(dict(env_kwargs))
+    cls = CONTROLLERS.get(name)
+    if cls is not None:
+        if not getattr(cls, "requires_preview", False) or cfg.preview_steps:
+            return {}
+        if "preview_seconds" in env_kwargs:
+            raise ValueError(f"{name} needs road preview: give preview_seconds > 0 in --env-kwargs")
+        return {"preview_seconds": DEFAULT_PREVIEW_HORIZON}
+    trained = _trained_env(name)
+    if trained is None:
+        return {}
+    need: dict[str, Any] = {}
+    if trained.preview_steps and cfg.preview_steps != trained.preview_steps:
+        need["preview_seconds"] = trained.preview_seconds
+    if trained.filter != cfg.filter:
+        need["filter"] = trained.filter
+    if not need:
+        return {}
+    merged = EnvConfig.from_kwargs({**env_kwargs, **need})
+    if set(need) & set(env_kwargs) or merged.preview_steps != trained.preview_steps:
+        shown = {k: trained.preview_seconds if k == "preview_seconds" else trained.filter for k in need}
+        raise ValueError(f"{name} observes {_describe(need)}: give '{json.dumps(shown)}' in --env-kwargs")
+    return need
+
+
+def check_observations(names: list[str], env_kwargs: dict[str, Any], one_env: bool = False) -> dict[str, Any]:
+    """Each policy's :func:`observation_options` (a clash raises ``ValueError`` naming the first policy).
+
+    ``one_env``: every policy must drive ``env_kwargs`` as it is (a front), so a needed option raises too.
+    """
+    options = {n: observation_options(n, env_kwargs) for n in names}
+    if one_env:
+        for n, need in options.items():
+            if need:
+                raise ValueError(
+                    f"{n} observes {_describe(need)}: a front's members share one env, so give "
+                    f"'{json.dumps(need)}' in --env-kwargs"
+                )
+    return options
 
 
 def _can_run(name: str, env_kwargs: dict[str, Any]) -> bool:
-    """Whether ``--policy all`` keeps ``name`` on this env (its preview, its optional packages)."""
-    why = preview_problem(name, env_kwargs)
-    if why is not None:
+    """Whether ``--policy all`` keeps ``name`` on this env (its observation, its optional packages)."""
+    try:
+        observation_options(name, env_kwargs)
+    except ValueError as exc:
         if name not in CONTROLLERS:
-            print(f"note: skipping {name}: it {why}", file=sys.stderr)
+            print(f"note: skipping {name}: {exc}", file=sys.stderr)
         return False
     cls = CONTROLLERS.get(name)
     missing = [m for m in getattr(cls, "requires_modules", ()) if importlib.util.find_spec(m) is None]
     if missing:
         print(f"note: skipping {name}: needs {', '.join(missing)} (pip install -e '.[mpc]')", file=sys.stderr)
     return not missing
+
+
+def observation_note(options: dict[str, dict[str, Any]]) -> str:
+    """One line per set of added env options: which policies drove an env with them, and why."""
+    groups: dict[str, list[str]] = {}
+    for name, need in options.items():
+        if need:
+            groups.setdefault(json.dumps(need, sort_keys=True), []).append(name)
+    return "\n".join(
+        f"{', '.join(names)}: on the same road, car and noise seeds with {added} added to the env "
+        "(what their observation needs)"
+        for added, names in groups.items()
+    )
 
 
 def parse_env_kwargs(text: str | None) -> dict[str, Any]:
@@ -211,19 +266,24 @@ def run(
     seed: int,
     progress: bool = True,
     factories: dict[str, Callable[[gym.Env], Policy]] | None = None,
+    policy_env_kwargs: dict[str, dict[str, Any]] | None = None,
 ) -> list[EvaluationResult]:
-    """Evaluate each named policy over ``episodes`` seeds, with a progress bar over all episodes."""
+    """Evaluate each named policy over ``episodes`` seeds, with a progress bar over all episodes.
+
+    ``policy_env_kwargs`` adds options to one policy's env (:func:`observation_options`).
+    """
     from tqdm import tqdm
 
+    added = policy_env_kwargs or {}
     made = factories or {}
     pairs = [(n, made[n] if n in made else resolve_policy(n)) for n in names]
     results = []
     with tqdm(total=len(pairs) * episodes, unit="episode", disable=not progress or None) as bar:
         for name, factory in pairs:
             bar.set_description(name)
-            results.append(
-                evaluate(name, factory, env_kwargs=env_kwargs, episodes=episodes, seed=seed, progress=bar.update)
-            )
+            kwargs = {**env_kwargs, **added.get(name, {})}
+            res = evaluate(name, factory, env_kwargs=kwargs, episodes=episodes, seed=seed, progress=bar.update)
+            results.append(res)
     return results
 
 
@@ -259,7 +319,7 @@ def front_plan(
         raise ValueError(f"--front needs one or more family or policy names, got {text!r}")
     families: list[tuple[str, Any, tuple[float, ...] | None]] = []
     points: dict[str, Callable[[gym.Env], Policy]] = {"passive": resolve_policy("passive")}
-    check_preview(list(dict.fromkeys(names)), env_kwargs)
+    check_observations(list(dict.fromkeys(names)), env_kwargs, one_env=True)
     for name in dict.fromkeys(names):
         cls = CONTROLLERS.get(name)
         if cls is not None and cls.front_knob is not None:
@@ -389,7 +449,7 @@ def main(argv: list[str] | None = None) -> int:
         if out is not None:
             check_output_dir("--out", out)
         names = parse_policies(args.policy, env_kwargs)
-        check_preview(names, env_kwargs)
+        added = check_observations(names, env_kwargs)
         if args.oracle_rsd is not None and fronts.ORACLE not in names:
             raise ValueError("--oracle-rsd is the bound of --policy oracle; add oracle to --policy")
         if args.suite is not None and fronts.ORACLE in names:
@@ -398,17 +458,38 @@ def main(argv: list[str] | None = None) -> int:
             oracle_label(n, args.oracle_rsd): resolve_policy(n, args.trust_model, args.oracle_rsd, env_kwargs)
             for n in names
         }
+        added = {oracle_label(n, args.oracle_rsd): v for n, v in added.items()}
         names = list(factories)
     except ValueError as exc:
         parser.error(str(exc))
+    note = observation_note(added)
     if args.suite == "robustness":
         if "passive" not in names:  # the suite's reference
             names.insert(0, "passive")
         factories = {n: resolve_policy(n, args.trust_model) for n in names}
-        robustness.run_cli(factories, args.episodes, args.seed, roads, env_kwargs, out, progress=not args.no_progress)
+        robustness.run_cli(
+            factories,
+            args.episodes,
+            args.seed,
+            roads,
+            env_kwargs,
+            out,
+            progress=not args.no_progress,
+            policy_env_kwargs=added,
+        )
+        if note:
+            print(note)
         return 0
     limit, oracle_note = (None, "") if args.no_oracle else fronts.oracle_for_gaps(env_kwargs, args.solve_oracle)
-    results = run(names, env_kwargs, args.episodes, args.seed, progress=not args.no_progress, factories=factories)
+    results = run(
+        names,
+        env_kwargs,
+        args.episodes,
+        args.seed,
+        progress=not args.no_progress,
+        factories=factories,
+        policy_env_kwargs=added,
+    )
     if not args.no_oracle:
         for res in results:
             s = res.summary
@@ -417,6 +498,8 @@ def main(argv: list[str] | None = None) -> int:
     paper_road = isinstance(road, PaperRoad)
     print(f"road: {road_label}; {args.episodes} episode(s), seeds {args.seed}..{args.seed + args.episodes - 1}\n")
     print(format_table3(results, show_paper=paper_road))
+    if note:
+        print(note)
     if oracle_note:
         print(oracle_note)
     for label, factory in factories.items():

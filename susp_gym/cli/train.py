@@ -166,7 +166,7 @@ def config_from_args(args: argparse.Namespace, argv: list[str]) -> TrainConfig:
         hp["n_envs"] = args.n_envs
     check_hyperparams(args.algo, hp)
     check_residual(hp)
-    check_same_preview(env_kwargs, eval_env_kwargs)
+    check_same_observation(env_kwargs, eval_env_kwargs)
     total = 100_000 if args.total_timesteps is None else args.total_timesteps
     for name, value, low in (
         ("--total-timesteps", total, 1),
@@ -209,16 +209,21 @@ def check_residual(hp: dict[str, Any]) -> None:
     residual_class(MemorySpec.from_json(hp))
 
 
-def check_same_preview(env_kwargs: dict[str, Any], eval_env_kwargs: dict[str, Any]) -> None:
-    """The selection env must give the agent the road preview it trains with (the same number of samples)."""
+def check_same_observation(env_kwargs: dict[str, Any], eval_env_kwargs: dict[str, Any]) -> None:
+    """The selection env must give the agent the observation it trains on: the same preview and filter."""
     from susp_gym.envs.config import EnvConfig
 
-    train, select = (EnvConfig.from_kwargs(dict(kw)).preview_steps for kw in (env_kwargs, eval_env_kwargs))
-    if train != select:
+    train, select = (EnvConfig.from_kwargs(dict(kw)) for kw in (env_kwargs, eval_env_kwargs))
+    if train.preview_steps != select.preview_steps:
         raise ValueError(
-            f"--eval-env-kwargs: the selection env gives {select} road-preview samples per observation, the "
-            f"training env {train}; an agent sees the preview it trains with, so give both the same "
-            "preview_seconds (and dt)"
+            f"--eval-env-kwargs: the selection env gives {select.preview_steps} road-preview samples per "
+            f"observation, the training env {train.preview_steps}; an agent sees the preview it trains with, "
+            "so give both the same preview_seconds (and dt)"
+        )
+    if train.filter != select.filter:
+        raise ValueError(
+            f"--eval-env-kwargs: the selection env's filter is {select.filter!r}, the training env's "
+            f"{train.filter!r}; an agent observes the estimate of the filter it trains with, so give both the same"
         )
 
 
@@ -233,12 +238,12 @@ def check_env_kwargs(option: str, env_kwargs: dict[str, Any]) -> None:
 
 
 def memory_spec(cfg: TrainConfig) -> Any:
-    """The agent's memory (:class:`agents.features.MemorySpec`): the hyperparameters, the env's ``dt`` and preview."""
+    """The agent's memory (:class:`agents.features.MemorySpec`): the hyperparameters; the env's dt, preview, filter."""
     from agents.features import MemorySpec
     from susp_gym.envs.config import EnvConfig
 
     env = EnvConfig.from_kwargs(dict(cfg.env_kwargs))
-    return MemorySpec.from_json(cfg.hyperparams, dt=env.dt, preview=env.preview_steps)
+    return MemorySpec.from_json(cfg.hyperparams, dt=env.dt, preview=env.preview_steps, filter=env.filter)
 
 
 def selection_env_kwargs(cfg: TrainConfig) -> dict[str, Any]:
