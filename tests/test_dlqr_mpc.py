@@ -332,12 +332,22 @@ def test_families_are_registered_and_build():
         assert member.weights.acc == cls.front_values[0]
 
 
-def test_cli_leaves_mpc_preview_out_of_all_and_refuses_it_without_preview(capsys):
+def test_cli_gives_mpc_preview_a_preview_and_refuses_an_env_that_sets_none(capsys, tmp_path):
+    import json
+
     from susp_gym.cli import evaluate
 
-    assert "mpc" in evaluate.parse_policies("all", {})
-    assert "mpc-preview" not in evaluate.parse_policies("all", {})
-    assert "mpc-preview" in evaluate.parse_policies("all", {"preview_seconds": 0.5})
+    assert {"mpc", "mpc-preview"} <= set(evaluate.parse_policies("all", {}))
+    assert "mpc-preview" not in evaluate.parse_policies("all", {"preview_seconds": 0})
+    assert evaluate.observation_options("mpc-preview", {}) == {"preview_seconds": 0.5}
+    args = ["--policy", "passive,mpc-preview", "--episodes", "1", "--no-progress", "--no-oracle", "--no-figures"]
+    args += ["--env-kwargs", '{"episode_seconds": 1.0}', "--out", str(tmp_path)]
+    assert evaluate.main(args) == 0
+    assert 'mpc-preview: on the same road, car and noise seeds with {"preview_seconds": 0.5}' in capsys.readouterr().out
+    rows = {r["policy"]: r for r in json.loads((tmp_path / "metrics.json").read_text())}
+    assert rows["passive"]["env_kwargs"] == {"episode_seconds": 1.0}
+    assert rows["mpc-preview"]["env_kwargs"] == {"episode_seconds": 1.0, "preview_seconds": 0.5}
+    assert rows["mpc-preview"]["peak_force"] > 0
     with pytest.raises(SystemExit):
-        evaluate.main(["--policy", "mpc-preview", "--episodes", "1", "--no-progress"])
+        evaluate.main(["--policy", "mpc-preview", "--episodes", "1", "--env-kwargs", '{"preview_seconds": 0}'])
     assert "mpc-preview needs road preview" in capsys.readouterr().err
