@@ -27,10 +27,10 @@ right of it a lower bound. With ``--preview-seconds S`` every road gives the
 S-second road preview (``preview_seconds``), which agents trained with it
 need; the fronts stay those without preview (the classical laws ignore it), and
 ``mpc-preview`` with the same preview is scored beside them as the classical
-law that uses it. ``--agent-env-kwargs`` adds env options to the models'
-episodes only (an agent trained with ``filter="road_free"`` is scored with
-it); the passive, classical and front rows keep the protocol's env, so the
-models are still compared with the protocol's fronts. Each row also counts
+law that uses it. A model trained with ``filter="road_free"`` is scored with
+that filter, and ``--agent-env-kwargs`` adds further env options to the models'
+episodes only; the passive, classical and front rows keep the protocol's env,
+so the models are still compared with the protocol's fronts. Each row also counts
 the episodes whose tire lifted (peak |RTF| >= 1, eq. 24 of the paper: both
 signs count, +1 unloads the wheel and -1 doubles its load). A row whose
 episodes ended early is marked ``(!)``: its means include those episodes,
@@ -85,7 +85,8 @@ def score_model(name: str, path: str, env_kwargs: dict[str, Any], episodes: int)
     from susp_gym.evaluation import evaluate
 
     agent = load_agent(path)
-    res = evaluate(name, agent.with_env, env_kwargs=env_kwargs, episodes=episodes, seed=0)
+    own = {k: v for k, v in agent.memory.observation_kwargs().items() if k == "filter"}  # the preview is the road's
+    res = evaluate(name, agent.with_env, env_kwargs={**own, **env_kwargs}, episodes=episodes, seed=0)
     return summary_of(res)
 
 

@@ -131,7 +131,8 @@ def test_a_shipped_agent_gets_the_preview_and_filter_it_observes_and_a_clash_is_
     assert f"free observes a 0.5 s road preview and the 'road_free' filter's estimate: give {want}" in err
     with pytest.raises(SystemExit):
         evaluate.main(["--policy", "seer", "--episodes", "1", "--no-progress", "--env-kwargs", '{"dt": 0.02}'])
-    assert "seer observes a 0.5 s road preview" in capsys.readouterr().err  # 25 samples at 20 ms, not its 50
+    err = capsys.readouterr().err  # 25 samples at 20 ms, not its 50
+    assert 'seer observes a 0.5 s road preview: give \'{"preview_seconds": 0.5, "dt": 0.01}\'' in err
     with pytest.raises(SystemExit):  # a front's members share one env: a needed option is an error there
         evaluate.main(["--front", "dlqr,seer", "--episodes", "1", "--no-progress"])
     err = capsys.readouterr().err

@@ -193,8 +193,8 @@ def observation_options(name: str, env_kwargs: dict[str, Any]) -> dict[str, Any]
         return {}
     merged = EnvConfig.from_kwargs({**env_kwargs, **need})
     if set(need) & set(env_kwargs) or merged.preview_steps != trained.preview_steps:
-        shown = {k: trained.preview_seconds if k == "preview_seconds" else trained.filter for k in need}
-        raise ValueError(f"{name} observes {_describe(need)}: give '{json.dumps(shown)}' in --env-kwargs")
+        wanted = need if merged.dt == trained.dt else {**need, "dt": trained.dt}  # preview samples are per period
+        raise ValueError(f"{name} observes {_describe(need)}: give '{json.dumps(wanted)}' in --env-kwargs")
     return need
 
 
