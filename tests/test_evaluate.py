@@ -37,20 +37,20 @@ def test_policy_all_out_dir_writes_every_file(tmp_path, capsys):
     # 'all' is every policy: those whose observation needs a road preview drive the same env with one added.
     expected = evaluate.policy_names()
     seers = {n for n in expected if getattr(CONTROLLERS.get(n), "requires_preview", False)} | {"ppo-preview"}
-    assert "ppo-preview-tire" in expected
+    assert {"ppo-preview-tire", "sac-preview-tire"} <= set(expected)
     assert seers <= set(expected) and "mpc-preview" in seers
     for name in expected:
         if name in CONTROLLERS:
             assert name in printed
     assert "paper pismc" in printed and "paper lqr" in printed and "paper passive" in printed
     assert 'mpc-preview, ppo-preview: on the same road, car and noise seeds with {"preview_seconds": 0.5}' in printed
-    assert 'ppo-preview-tire: on the same road, car and noise seeds with {"filter": "road_free", "preview' in printed
+    assert 'ppo-preview-tire, sac-preview-tire: on the same road, car and noise seeds with {"filter"' in printed
 
     rows = json.loads((out / "metrics.json").read_text())
     assert [r["policy"] for r in rows] == expected  # controllers, then shipped agents
     for row in rows:
         added = {"preview_seconds": 0.5} if row["policy"] in seers else {}
-        if row["policy"] == "ppo-preview-tire":  # the shipped agent trained on the road-free filter
+        if row["policy"].endswith("-preview-tire"):  # the shipped agents trained on the road-free filter
             added = {"preview_seconds": 0.5, "filter": "road_free"}
         assert row["env_kwargs"] == {"episode_seconds": 2.0, **added}, row["policy"]
     for row in rows:
