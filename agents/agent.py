@@ -288,7 +288,9 @@ def load_agent(name_or_path: str | Path, env: Any = None, device: str = "cpu", t
         meta, state = read_policy_file(path)
         feature_set = str(meta.get("features", DEFAULT_FEATURES))
         feature_matrix(feature_set)  # a readable error for an unknown set
-        memory = MemorySpec.from_json(meta.get("memory"))
+        # A policy file written before the memory kept the filter: its record's training env says it.
+        trained_filter = (read_training_record(path).get("env_kwargs") or {}).get("filter")
+        memory = MemorySpec.from_json(meta.get("memory"), filter=trained_filter)
         policy = build_policy(
             str(meta.get("algo")),
             str(meta.get("policy", "MlpPolicy")),

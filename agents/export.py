@@ -18,7 +18,7 @@ exported recurrent network's is: inputs ``observation`` (n, 4), ``history``
 (n, 1), the last applied action (zeros at an episode's start); outputs
 ``action`` (n, 1), the applied (filtered) action, which is the next
 ``previous_action``, and ``next_history``. The spec is in the file's metadata
-(``susp_gym_memory``, also written for a stateless agent with a preview or the road-free filter);
+(``susp_gym_memory``, written for every agent: a file without it, exported before, is a stateless known-road one);
 :class:`OnnxAgent` carries the state through SB3's
 ``state`` argument exactly as :class:`agents.agent.Agent` does.
 """
@@ -149,7 +149,7 @@ def export_onnx(agent: Any, out: Path) -> Path:
             dynamic_axes={name: {0: "batch"} for name in (*inputs, *outputs)},
             dynamo=False,
         )
-    if stateful or (spec is not None and spec.observation_kwargs()):  # a preview or another filter: say so
+    if spec is not None:  # what the input is (preview, filter) and any memory: OnnxAgent checks the env against it
         import onnx
 
         model = onnx.load(str(tmp))
@@ -226,8 +226,7 @@ class OnnxAgent:
 
     def with_env(self, env: Any) -> OnnxAgent:
         """Itself (residual agents are not exported); an env whose observation is not the agent's raises."""
-        if self.memory is not None:
-            check_observation(self.memory, env, self.name)
+        check_observation(self.memory or MemorySpec(), env, self.name)  # no spec: exported before, known-road
         return self
 
     def _predict_with_memory(self, obs: np.ndarray, state: Any, episode_start: Any) -> tuple[np.ndarray, Any]:

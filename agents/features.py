@@ -219,13 +219,8 @@ class MemorySpec:
             raise ValueError(f"filter must be one of {list(FILTER_MODES)}, got {self.filter!r}")
 
     def observation_kwargs(self) -> dict[str, Any]:
-        """The env options the agent's observation needs beyond the defaults: its preview, its filter."""
-        out: dict[str, Any] = {}
-        if self.preview:
-            out["preview_seconds"] = self.preview * self.dt
-        if self.filter != FILTER_MODES[0]:
-            out["filter"] = self.filter
-        return out
+        """The env options the agent's observation needs beyond the env's defaults: its preview, its filter."""
+        return observation_needs(self, FILTER_MODES[0], 0, DEFAULT_DT)
 
     @property
     def stateful(self) -> bool:
@@ -306,6 +301,33 @@ def ride_weights(weights: Any) -> Any:
     return SampledRideWeights(**weights)
 
 
+def observation_needs(spec: MemorySpec, filter_mode: str, preview_steps: int, dt: float) -> dict[str, Any]:
+    """The env options to set for an env with this filter, preview and ``dt`` to give the agent's observation.
+
+    ``{}`` when the env gives it. A preview's samples are per control period, so an agent with a preview
+    needs its ``dt`` too; one without ignores a preview the env gives (:func:`own_columns`).
+    """
+    need: dict[str, Any] = {}
+    if spec.preview and (preview_steps != spec.preview or not math.isclose(dt, spec.dt)):
+        need["preview_seconds"] = spec.preview * spec.dt
+        if not math.isclose(dt, spec.dt):
+            need["dt"] = spec.dt
+    if filter_mode != spec.filter:
+        need["filter"] = spec.filter
+    return need
+
+
+def describe_observation(options: dict[str, Any]) -> str:
+    """Env options of an observation in words: ``a 0.5 s road preview and the 'road_free' filter's estimate``."""
+    parts = []
+    if "preview_seconds" in options:
+        at = f" at dt = {options['dt']:g} s" if "dt" in options else ""
+        parts.append(f"a {options['preview_seconds']:g} s road preview{at}")
+    if "filter" in options:
+        parts.append(f"the {options['filter']!r} filter's estimate")
+    return " and ".join(parts)
+
+
 def check_observation(spec: MemorySpec, env: Any, name: str = "the agent") -> None:
     """``ValueError`` if ``env``'s observation is not the one the agent was trained on (its filter, its preview).
 
@@ -314,16 +336,12 @@ def check_observation(spec: MemorySpec, env: Any, name: str = "the agent") -> No
     """
     base = env.unwrapped if hasattr(env, "unwrapped") else env
     mode = getattr(base, "filter_mode", FILTER_MODES[0])
-    if mode != spec.filter:
+    need = observation_needs(spec, mode, getattr(base, "preview_steps", 0), getattr(base, "dt", spec.dt))
+    if need:
+        kwargs = ", ".join(f"{k}={v!r}" for k, v in need.items())
         raise ValueError(
-            f"{name} observes the {spec.filter!r} filter's estimate, this env's filter is {mode!r}: "
-            f"make the env with filter={spec.filter!r}"
-        )
-    steps = getattr(base, "preview_steps", 0)
-    if spec.preview and steps != spec.preview:
-        raise ValueError(
-            f"{name} sees {spec.preview} road-preview samples, this env gives {steps}: make the env with "
-            f"preview_seconds={spec.preview * spec.dt:g}"
+            f"{name} observes {describe_observation(need)}; this env's differs (filter {mode!r}, "
+            f"{getattr(base, 'preview_steps', 0)} preview samples): make the env with {kwargs}"
         )
 
 

@@ -68,11 +68,16 @@ def ship(
     ``env_kwargs`` is the env of the recorded evaluation (None: the paper road), to which the preview
     and filter the agent observes are added where it does not set them.
     """
+    import gymnasium as gym
+
+    from agents.features import check_observation
     from susp_gym.evaluation import evaluate
     from susp_gym.metrics import selection_key
 
     record = json.loads((run_dir / CONFIG_NAME).read_text())
     agent = load_agent(run_dir / model_file)  # weights and JSON only
+    score_kwargs = {**agent.memory.observation_kwargs(), **(env_kwargs or {})}  # the preview and filter it observes
+    check_observation(agent.memory, gym.make("QuarterCarActive-v0", **score_kwargs), name)  # before writing
     TRAINED_DIR.mkdir(parents=True, exist_ok=True)
     dst = TRAINED_DIR / f"{name}.zip"
     write_agent_file(agent, dst, record["algo"], record["hyperparams"], name)
@@ -81,7 +86,6 @@ def ship(
     log = run_dir / "evaluations.jsonl"
     if log.is_file():
         evals = [json.loads(line) for line in log.read_text().splitlines()]
-    score_kwargs = {**agent.memory.observation_kwargs(), **(env_kwargs or {})}  # the preview and filter it observes
     res = evaluate(name, lambda env: load_agent(dst, env), env_kwargs=score_kwargs, episodes=episodes, seed=0)
     evaluation = {k: res.summary[k] for k in REPORT_KEYS}
     evaluation.update({f"{k}_std": res.summary[f"{k}_std"] for k in REPORT_KEYS if f"{k}_std" in res.summary})
@@ -131,7 +135,10 @@ def main(argv: list[str] | None = None) -> int:
     from susp_gym.validation import parse_json_object
 
     env_kwargs = parse_json_object("--env-kwargs", args.env_kwargs, '{"road": "iso8608-C"}')
-    out = ship(args.run_dir, args.name, args.model, args.episodes, args.machine, env_kwargs)
+    try:
+        out = ship(args.run_dir, args.name, args.model, args.episodes, args.machine, env_kwargs)
+    except ValueError as exc:  # an env that is not the agent's observation, a bad option: nothing written
+        parser.error(str(exc))
     ev = out["evaluation"]
     print(
         f"shipped {TRAINED_DIR / (args.name + '.zip')}: rms_acc {ev['rms_acc']:.4f}, peak_acc {ev['peak_acc']:.4f}, "

@@ -79,14 +79,34 @@ def envelope_rms(points: list[tuple[float, float]], rsd: float) -> tuple[float, 
     return float(np.interp(rsd, [x for x, _ in env], [y for _, y in env])), ""
 
 
+def model_env_kwargs(agent: Any, env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """A model's env on a road: the road's (``env_kwargs``), with the filter the model was trained on first."""
+    spec = getattr(agent, "memory", None)
+    own = {"filter": spec.filter} if spec is not None and spec.filter != "known_road" else {}
+    return {**own, **env_kwargs}  # the preview is the road's (--preview-seconds)
+
+
+def check_models(models: dict[str, str], envs: list[dict[str, Any]]) -> None:
+    """``ValueError`` before any episode runs if a model cannot drive one of the envs (its preview, its filter)."""
+    import gymnasium as gym
+
+    from agents import load_agent
+    from agents.features import MemorySpec, check_observation
+
+    for label, path in models.items():
+        agent = load_agent(path)
+        for env_kwargs in envs:
+            env = gym.make("QuarterCarActive-v0", **model_env_kwargs(agent, env_kwargs))
+            check_observation(getattr(agent, "memory", None) or MemorySpec(), env, label)
+
+
 def score_model(name: str, path: str, env_kwargs: dict[str, Any], episodes: int) -> dict[str, Any]:
     """One model on one road: the table row's figures (means, worst peaks, failures)."""
     from agents import load_agent
     from susp_gym.evaluation import evaluate
 
     agent = load_agent(path)
-    own = {k: v for k, v in agent.memory.observation_kwargs().items() if k == "filter"}  # the preview is the road's
-    res = evaluate(name, agent.with_env, env_kwargs={**own, **env_kwargs}, episodes=episodes, seed=0)
+    res = evaluate(name, agent.with_env, env_kwargs=model_env_kwargs(agent, env_kwargs), episodes=episodes, seed=0)
     return summary_of(res)
 
 
@@ -215,8 +235,8 @@ def main(argv: list[str] | None = None) -> int:
         "--agent-env-kwargs",
         default=None,
         metavar="JSON",
-        help='env kwargs for the models\' episodes only, e.g. \'{"filter": "road_free"}\' for agents trained '
-        "with it; the passive, classical and front rows keep the protocol's env",
+        help="env kwargs for the models' episodes only, e.g. '{\"sensor_std\": [0.004, 0.04]}' (a model already "
+        "gets the filter it was trained on); the passive, classical and front rows keep the protocol's env",
     )
     parser.add_argument(
         "--reference",
@@ -244,6 +264,10 @@ def main(argv: list[str] | None = None) -> int:
     from susp_gym.fronts import family_front
 
     models, sweep_models = models_of(args)
+    try:
+        check_models(models, [{**kw, **preview, **agent_kwargs} for kw in roads.values()])
+    except ValueError as exc:
+        parser.error(str(exc))
     earlier = read_reference(args.reference, args.episodes, args.preview_seconds, roads) if args.reference else None
     t0 = time.perf_counter()
     out: dict[str, Any] = {"episodes": args.episodes, "preview_seconds": args.preview_seconds, "roads": {}}

@@ -758,11 +758,13 @@ def test_an_agent_drives_only_the_observation_it_was_trained_on() -> None:
     )
     agent = load_agent("ppo-preview-tire")
     assert agent.memory.observation_kwargs() == tire
-    with pytest.raises(ValueError, match="observes the 'road_free' filter's estimate, this env's filter is 'known_"):
+    with pytest.raises(ValueError, match=r"observes the 'road_free' filter's estimate; .* with filter='road_free'"):
         agent.with_env(gym.make("QuarterCarActive-v0", preview_seconds=0.5))
-    with pytest.raises(ValueError, match=r"sees 50 road-preview samples, this env gives 0: .*preview_seconds=0\.5"):
+    with pytest.raises(ValueError, match=r"a 0\.5 s road preview; .*, 0 preview samples\): .* preview_seconds=0\.5"):
         agent.with_env(gym.make("QuarterCarActive-v0", filter="road_free"))
-    with pytest.raises(ValueError, match="observes the 'known_road' filter's estimate, this env's filter is 'road_"):
+    with pytest.raises(ValueError, match=r"preview at dt = 0\.01 s; .*: make the env with preview_seconds=0\.5, dt"):
+        agent.with_env(gym.make("QuarterCarActive-v0", filter="road_free", preview_seconds=1.0, dt=0.02))  # 50 too
+    with pytest.raises(ValueError, match="observes the 'known_road' filter's estimate; this env's differs"):
         load_agent("ppo-preview", gym.make("QuarterCarActive-v0", **tire))
     bound = agent.with_env(gym.make("QuarterCarActive-v0", **tire))
     assert bound.base is not None and bound.base.filter_mode == "road_free"
@@ -786,4 +788,22 @@ def test_an_exported_road_free_agent_carries_its_filter_and_refuses_the_other(tm
     with pytest.raises(ValueError, match="free observes the 'road_free' filter's estimate"):
         onnx_agent.with_env(gym.make("QuarterCarActive-v0"))
     plain = OnnxAgent(export_onnx(load_agent("ppo"), tmp_path / "plain.onnx"))
-    assert plain.memory is None and plain.with_env(gym.make("QuarterCarActive-v0", filter="road_free")) is plain
+    assert plain.memory == MemorySpec()  # every export says what it observes
+    with pytest.raises(ValueError, match="plain observes the 'known_road' filter's estimate"):
+        plain.with_env(gym.make("QuarterCarActive-v0", filter="road_free"))
+    from susp_gym.cli import evaluate
+
+    assert evaluate.observation_options(str(out), {}) == {"filter": "road_free"}  # evaluate.py gives it its filter
+
+
+def test_observation_needs_name_what_differs_and_nothing_else() -> None:
+    from agents.features import observation_needs
+
+    free = MemorySpec(filter="road_free")  # no preview: one the env gives is ignored, at any dt
+    assert observation_needs(free, "road_free", 50, 0.01) == {} and observation_needs(free, "road_free", 0, 0.02) == {}
+    assert observation_needs(free, "known_road", 50, 0.01) == {"filter": "road_free"}
+    seer = MemorySpec(preview=50)
+    assert observation_needs(seer, "known_road", 50, 0.01) == {}
+    assert observation_needs(seer, "known_road", 0, 0.01) == {"preview_seconds": 0.5}
+    assert observation_needs(seer, "known_road", 50, 0.02) == {"preview_seconds": 0.5, "dt": 0.01}
+    assert seer.observation_kwargs() == {"preview_seconds": 0.5}

@@ -100,16 +100,17 @@ def test_resolve_policy_and_errors():
 
 
 def test_a_shipped_agent_gets_the_preview_and_filter_it_observes_and_a_clash_is_refused(tmp_path, monkeypatch, capsys):
+    import shutil
+
     import agents.agent
 
-    (tmp_path / "seer.zip").write_bytes(b"")  # only its record is read to decide
-    (tmp_path / "seer.json").write_text(json.dumps({"env_kwargs": {"road": "mix", "preview_seconds": 0.5}}))
-    (tmp_path / "free.zip").write_bytes(b"")
-    free = {"road": "mix", "preview_seconds": 0.5, "filter": "road_free"}
-    (tmp_path / "free.json").write_text(json.dumps({"env_kwargs": free}))
-    (tmp_path / "blind.zip").write_bytes(b"")
-    (tmp_path / "blind.json").write_text(json.dumps({"env_kwargs": {"road": "mix"}}))
+    # The shipped agents under other names: what each observes is in its policy file's memory spec.
+    for name, src in (("seer", "ppo-preview"), ("free", "ppo-preview-tire"), ("blind", "ppo-residual")):
+        for ext in (".zip", ".json"):
+            shutil.copy(agents.agent.TRAINED_DIR / f"{src}{ext}", tmp_path / f"{name}{ext}")
+    (tmp_path / "alone.zip").write_bytes((tmp_path / "free.zip").read_bytes())  # a policy file without its record
     monkeypatch.setattr(agents.agent, "TRAINED_DIR", tmp_path)
+    assert evaluate.observation_options("alone", {}) == {"preview_seconds": 0.5, "filter": "road_free"}
     assert evaluate.observation_options("blind", {}) == {}
     assert evaluate.observation_options("seer", {}) == {"preview_seconds": 0.5}
     assert evaluate.observation_options("free", {}) == {"preview_seconds": 0.5, "filter": "road_free"}
@@ -132,7 +133,7 @@ def test_a_shipped_agent_gets_the_preview_and_filter_it_observes_and_a_clash_is_
     with pytest.raises(SystemExit):
         evaluate.main(["--policy", "seer", "--episodes", "1", "--no-progress", "--env-kwargs", '{"dt": 0.02}'])
     err = capsys.readouterr().err  # 25 samples at 20 ms, not its 50
-    assert 'seer observes a 0.5 s road preview: give \'{"preview_seconds": 0.5, "dt": 0.01}\'' in err
+    assert 'seer observes a 0.5 s road preview at dt = 0.01 s: give \'{"preview_seconds": 0.5, "dt": 0.01}\'' in err
     with pytest.raises(SystemExit):  # a front's members share one env: a needed option is an error there
         evaluate.main(["--front", "dlqr,seer", "--episodes", "1", "--no-progress"])
     err = capsys.readouterr().err
@@ -196,3 +197,18 @@ def test_robustness_suite_prints_progress_when_stderr_is_not_a_terminal(tmp_path
     assert evaluate.main(args) == 0
     err = capsys.readouterr().err  # captured: not a terminal
     assert "robustness" in err and "4/4" in err
+
+
+def test_all_leaves_out_what_needs_a_missing_package_and_a_named_one_says_what_to_install(monkeypatch, capsys):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "osqp" else real(name, *a))
+    names = evaluate.parse_policies("all", {})
+    # mpc's QP, and the agents whose base law is an MPC, need osqp; the dlqr-based agents do not.
+    assert not {"mpc", "mpc-preview", "ppo-preview-tire", "sac-preview-tire"} & set(names)
+    assert {"dlqr", "ppo-preview", "ppo-residual"} <= set(names)
+    assert "note: skipping ppo-preview-tire: needs osqp" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        evaluate.main(["--policy", "sac-preview-tire", "--episodes", "1", "--no-progress"])
+    assert "sac-preview-tire needs osqp: pip install -e '.[mpc]'" in capsys.readouterr().err

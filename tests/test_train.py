@@ -614,3 +614,33 @@ def test_keep_evaluated_keeps_the_model_each_evaluation_scored(
     assert train.trim_evaluations(run, 128) == 1
     assert [int(p.stem) for p in sorted((run / "evaluated").glob("*.zip"))] == [0, 128]
     assert not (run / "evaluated" / f"{256:010d}.vecnormalize.json").exists()
+
+
+def test_a_road_free_agent_records_its_filter_and_ships_only_onto_its_own_observation(
+    tmp_path: Path, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import agents.agent
+    import agents.ship
+    from agents import load_agent
+    from agents.features import MemorySpec
+
+    env_kwargs = {"episode_seconds": 0.5, "filter": "road_free"}
+    run = tmp_path / "run"
+    args = ["--algo", "ppo", "--total-timesteps", "128", "--out", str(run), "--no-progress", "--eval-freq", "128"]
+    args += ["--eval-episodes", "1", *SHORT["ppo"], "-p", "residual=dlqr", "--env-kwargs", json.dumps(env_kwargs)]
+    proc = main_in_process(args, capsys)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert MemorySpec.from_json(json.loads((run / "config.json").read_text())["memory"]).filter == "road_free"
+    assert load_agent(run / "best_model.zip").memory.observation_kwargs() == {"filter": "road_free"}
+    trained = tmp_path / "trained"
+    monkeypatch.setattr(agents.agent, "TRAINED_DIR", trained)
+    monkeypatch.setattr(agents.ship, "TRAINED_DIR", trained)
+    with pytest.raises(SystemExit):  # scored on the known-road filter: refused before anything is written
+        agents.ship.main([str(run), "--name", "free", "--episodes", "1", "--env-kwargs", '{"filter": "known_road"}'])
+    assert "observes the 'road_free' filter's estimate" in capsys.readouterr().err
+    assert not trained.exists() or not list(trained.iterdir())
+    ship_args = [str(run), "--name", "free", "--episodes", "1", "--env-kwargs", '{"episode_seconds": 1}']
+    assert agents.ship.main(ship_args) == 0
+    record = json.loads((trained / "free.json").read_text())
+    assert record["evaluation"]["env_kwargs"] == {"filter": "road_free", "episode_seconds": 1}
+    assert load_agent(trained / "free.zip").memory.filter == "road_free"

@@ -47,6 +47,7 @@ import gymnasium as gym
 
 import susp_gym  # noqa: F401  (registers the env)
 from agents import load_agent, shipped_agents
+from agents.features import describe_observation, observation_needs, residual_class
 from baselines import CONTROLLERS
 from baselines.mpc import DEFAULT_PREVIEW_HORIZON
 from susp_gym import fronts, oracle, robustness
@@ -146,32 +147,30 @@ def parse_policies(text: str, env_kwargs: dict[str, Any] | None = None) -> list[
     return list(dict.fromkeys(names))
 
 
-def _trained_env(name: str) -> EnvConfig | None:
-    """The training env of a shipped agent or a saved ``.zip`` model (from its record), else None."""
-    from agents.agent import read_training_record, resolve_model_path
+def _agent_memory(name: str, trust_model: bool = False) -> Any:
+    """The memory spec of a saved agent (loaded once), or None: not an agent, its runtime missing, or none kept.
 
-    if not (name in shipped_agents() or (name.endswith(".zip") and Path(name).is_file())):
-        return None  # ONNX files check their input width themselves; unknown names fail in resolve_policy
-    return EnvConfig.from_kwargs(dict(read_training_record(resolve_model_path(name)).get("env_kwargs") or {}))
-
-
-def _describe(options: dict[str, Any]) -> str:
-    """What an observation's env options give, in words: ``a 0.5 s road preview and the 'road_free' filter``."""
-    parts = []
-    if "preview_seconds" in options:
-        parts.append(f"a {options['preview_seconds']:g} s road preview")
-    if "filter" in options:
-        parts.append(f"the {options['filter']!r} filter's estimate")
-    return " and ".join(parts)
+    Without torch (or onnxruntime) :func:`resolve_policy` says what to install; an ONNX file exported
+    without a spec has a 4-column input, which it checks itself.
+    """
+    if not (name in shipped_agents() or name.endswith((".zip", ".onnx"))):
+        return None
+    if name.endswith(".onnx"):
+        if importlib.util.find_spec("onnxruntime") is None:
+            return None
+    elif not agents_available():
+        return None
+    return getattr(_load_agent_once(name, trust_model), "memory", None)
 
 
-def observation_options(name: str, env_kwargs: dict[str, Any]) -> dict[str, Any]:
+def observation_options(name: str, env_kwargs: dict[str, Any], trust_model: bool = False) -> dict[str, Any]:
     """The env options policy ``name``'s observation needs that ``env_kwargs`` does not give (``{}``: none).
 
     A controller with ``requires_preview`` needs a road preview (``mpc.DEFAULT_PREVIEW_HORIZON`` when none is
-    given); a saved agent needs the preview and the filter it was trained with. The policy then drives the same
-    road, car and noise seeds with these options added. ``ValueError`` when ``env_kwargs`` sets one of them to
-    something else.
+    given); a saved agent needs the preview and the filter of its memory spec
+    (:func:`agents.features.observation_needs`). The policy then drives the same road, car and noise seeds
+    with these options added. ``ValueError`` when ``env_kwargs`` sets one of them to something else (or the
+    agent's preview needs another control period ``dt``, which is not an observation option).
     """
     cfg = EnvConfig.from_kwargs(dict(env_kwargs))
     cls = CONTROLLERS.get(name)
@@ -181,36 +180,41 @@ def observation_options(name: str, env_kwargs: dict[str, Any]) -> dict[str, Any]
         if "preview_seconds" in env_kwargs:
             raise ValueError(f"{name} needs road preview: give preview_seconds > 0 in --env-kwargs")
         return {"preview_seconds": DEFAULT_PREVIEW_HORIZON}
-    trained = _trained_env(name)
-    if trained is None:
+    spec = _agent_memory(name, trust_model)
+    if spec is None:
         return {}
-    need: dict[str, Any] = {}
-    if trained.preview_steps and cfg.preview_steps != trained.preview_steps:
-        need["preview_seconds"] = trained.preview_seconds
-    if trained.filter != cfg.filter:
-        need["filter"] = trained.filter
-    if not need:
-        return {}
-    merged = EnvConfig.from_kwargs({**env_kwargs, **need})
-    if set(need) & set(env_kwargs) or merged.preview_steps != trained.preview_steps:
-        wanted = need if merged.dt == trained.dt else {**need, "dt": trained.dt}  # preview samples are per period
-        raise ValueError(f"{name} observes {_describe(need)}: give '{json.dumps(wanted)}' in --env-kwargs")
+    need = observation_needs(spec, cfg.filter, cfg.preview_steps, cfg.dt)
+    if need and (set(need) & set(env_kwargs) or "dt" in need):
+        raise ValueError(f"{name} observes {describe_observation(need)}: give '{json.dumps(need)}' in --env-kwargs")
     return need
 
 
-def check_observations(names: list[str], env_kwargs: dict[str, Any], one_env: bool = False) -> dict[str, Any]:
-    """Each policy's :func:`observation_options` (a clash raises ``ValueError`` naming the first policy).
+def _missing_modules(name: str, trust_model: bool = False) -> list[str]:
+    """The optional packages policy ``name`` needs and this install lacks (a controller's, an agent's base law's)."""
+    cls = CONTROLLERS.get(name)
+    if cls is None:
+        spec = _agent_memory(name, trust_model)
+        cls = residual_class(spec) if spec is not None else None
+    return [m for m in getattr(cls, "requires_modules", ()) if importlib.util.find_spec(m) is None]
+
+
+def check_observations(
+    names: list[str], env_kwargs: dict[str, Any], one_env: bool = False, trust_model: bool = False
+) -> dict[str, Any]:
+    """Each policy's :func:`observation_options`; a clash or a missing package raises ``ValueError``.
 
     ``one_env``: every policy must drive ``env_kwargs`` as it is (a front), so a needed option raises too.
     """
-    options = {n: observation_options(n, env_kwargs) for n in names}
-    if one_env:
-        for n, need in options.items():
-            if need:
-                raise ValueError(
-                    f"{n} observes {_describe(need)}: a front's members share one env, so give "
-                    f"'{json.dumps(need)}' in --env-kwargs"
-                )
+    options = {n: observation_options(n, env_kwargs, trust_model) for n in names}
+    for n, need in options.items():
+        missing = _missing_modules(n, trust_model)
+        if missing:
+            raise ValueError(f"{n} needs {', '.join(missing)}: pip install -e '.[mpc]'")
+        if one_env and need:
+            raise ValueError(
+                f"{n} observes {describe_observation(need)}: a front's members share one env, so give "
+                f"'{json.dumps(need)}' in --env-kwargs"
+            )
     return options
 
 
@@ -222,8 +226,7 @@ def _can_run(name: str, env_kwargs: dict[str, Any]) -> bool:
         if name not in CONTROLLERS:
             print(f"note: skipping {name}: {exc}", file=sys.stderr)
         return False
-    cls = CONTROLLERS.get(name)
-    missing = [m for m in getattr(cls, "requires_modules", ()) if importlib.util.find_spec(m) is None]
+    missing = _missing_modules(name)
     if missing:
         print(f"note: skipping {name}: needs {', '.join(missing)} (pip install -e '.[mpc]')", file=sys.stderr)
     return not missing
@@ -319,7 +322,7 @@ def front_plan(
         raise ValueError(f"--front needs one or more family or policy names, got {text!r}")
     families: list[tuple[str, Any, tuple[float, ...] | None]] = []
     points: dict[str, Callable[[gym.Env], Policy]] = {"passive": resolve_policy("passive")}
-    check_observations(list(dict.fromkeys(names)), env_kwargs, one_env=True)
+    check_observations(list(dict.fromkeys(names)), env_kwargs, one_env=True, trust_model=trust_model)
     for name in dict.fromkeys(names):
         cls = CONTROLLERS.get(name)
         if cls is not None and cls.front_knob is not None:
@@ -449,7 +452,7 @@ def main(argv: list[str] | None = None) -> int:
         if out is not None:
             check_output_dir("--out", out)
         names = parse_policies(args.policy, env_kwargs)
-        added = check_observations(names, env_kwargs)
+        added = check_observations(names, env_kwargs, trust_model=args.trust_model)
         if args.oracle_rsd is not None and fronts.ORACLE not in names:
             raise ValueError("--oracle-rsd is the bound of --policy oracle; add oracle to --policy")
         if args.suite is not None and fronts.ORACLE in names:
