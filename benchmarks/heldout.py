@@ -82,30 +82,28 @@ def envelope_rms(points: list[tuple[float, float]], rsd: float) -> tuple[float, 
 def model_env_kwargs(agent: Any, env_kwargs: dict[str, Any]) -> dict[str, Any]:
     """A model's env on a road: the road's (``env_kwargs``), with the filter the model was trained on first."""
     spec = getattr(agent, "memory", None)
-    own = {"filter": spec.filter} if spec is not None and spec.filter != "known_road" else {}
+    own = {k: v for k, v in (spec.observation_kwargs() if spec else {}).items() if k == "filter"}
     return {**own, **env_kwargs}  # the preview is the road's (--preview-seconds)
 
 
-def check_models(models: dict[str, str], envs: list[dict[str, Any]]) -> None:
-    """``ValueError`` before any episode runs if a model cannot drive one of the envs (its preview, its filter)."""
+def load_models(models: dict[str, str], envs: list[dict[str, Any]]) -> dict[str, Any]:
+    """Each model loaded once, checked before any episode runs: ``ValueError`` if it cannot drive one of the envs."""
     import gymnasium as gym
 
     from agents import load_agent
-    from agents.features import MemorySpec, check_observation
 
+    agents = {}
     for label, path in models.items():
-        agent = load_agent(path)
+        agent = agents[label] = load_agent(path)
         for env_kwargs in envs:
-            env = gym.make("QuarterCarActive-v0", **model_env_kwargs(agent, env_kwargs))
-            check_observation(getattr(agent, "memory", None) or MemorySpec(), env, label)
+            agent.with_env(gym.make("QuarterCarActive-v0", **model_env_kwargs(agent, env_kwargs)))  # checks it
+    return agents
 
 
-def score_model(name: str, path: str, env_kwargs: dict[str, Any], episodes: int) -> dict[str, Any]:
+def score_model(name: str, agent: Any, env_kwargs: dict[str, Any], episodes: int) -> dict[str, Any]:
     """One model on one road: the table row's figures (means, worst peaks, failures)."""
-    from agents import load_agent
     from susp_gym.evaluation import evaluate
 
-    agent = load_agent(path)
     res = evaluate(name, agent.with_env, env_kwargs=model_env_kwargs(agent, env_kwargs), episodes=episodes, seed=0)
     return summary_of(res)
 
@@ -265,7 +263,7 @@ def main(argv: list[str] | None = None) -> int:
 
     models, sweep_models = models_of(args)
     try:
-        check_models(models, [{**kw, **preview, **agent_kwargs} for kw in roads.values()])
+        loaded = load_models(models, [{**kw, **preview, **agent_kwargs} for kw in roads.values()])
     except ValueError as exc:
         parser.error(str(exc))
     earlier = read_reference(args.reference, args.episodes, args.preview_seconds, roads) if args.reference else None
@@ -297,8 +295,8 @@ def main(argv: list[str] | None = None) -> int:
         points = [(q["peak_rsd"], q["rms_acc"]) for rows_ in front_rows.values() for q in rows_]
         points += [(d["peak_rsd"], d["rms_acc"]) for d in defaults.values()]
         rows = {}
-        for label, path in models.items():
-            row = score_model(label, path, {**env_kwargs, **agent_kwargs}, args.episodes)
+        for label, agent in loaded.items():
+            row = score_model(label, agent, {**env_kwargs, **agent_kwargs}, args.episodes)
             row["vs_passive"] = row["rms_acc"] / passive["rms_acc"] - 1.0
             front_rms, row["front_side"] = envelope_rms(points, row["peak_rsd"])
             row["front_rms"] = front_rms

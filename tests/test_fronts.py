@@ -227,6 +227,18 @@ def test_heldout_scores_against_the_reference_rows_it_is_given(tmp_path, benchma
         with pytest.raises(ValueError, match=match):
             heldout.parse_agent_env_kwargs(bad)
     capsys.readouterr()
+    # A model whose observation the roads do not give (ppo-preview without --preview-seconds) is refused before
+    # any episode runs; a road-free model gets its filter without being told.
+    with pytest.raises(SystemExit):
+        heldout.main(["ppo-preview", "--episodes", "5", "--reference", str(ref), "--out", str(tmp_path / "x.json")])
+    assert "ppo-preview observes a 0.5 s road preview" in capsys.readouterr().err
+    assert not (tmp_path / "x.json").exists()
+    from agents import load_agent
+
+    assert heldout.model_env_kwargs(load_agent("ppo-preview-tire"), {"road": "paper"}) == {
+        "filter": "road_free",
+        "road": "paper",
+    }
     # A row whose episodes ended early is marked, and the table says its means include them.
     failed = {**road, "passive": {**road["passive"], "failures": 1}}
     ref.write_text(json.dumps({"episodes": 5, "preview_seconds": 0.0, "roads": dict.fromkeys(heldout.ROADS, failed)}))
