@@ -57,7 +57,7 @@ DEFAULT_MAX_RTF = 0.95  # |RTF| = 1: the tire's dynamic load equals its static l
 DEFAULT_FRONTIER_RSD: tuple[float, ...] = (0.05, 0.065, 0.08, 0.10, 0.13, 0.172, 0.25, 0.40, 0.60, 1.0)
 CONSTRAINT_RTOL = 1e-3  # a replay keeps a bound when its peak is within this fraction above it
 CACHE_ENV = "SUSP_GYM_CACHE"  # the susp-gym cache directory; the oracle's results go to its "oracle" subdirectory
-CACHE_FORMAT = "susp-gym-oracle/1"
+CACHE_FORMAT = "susp-gym-oracle/2"  # 2: the road hashed to 1 nm (road_digest)
 ORACLE_NEED = "the oracle needs CasADi with IPOPT: pip install -e '.[oracle]' (or pip install casadi)"
 # IPOPT's settings. The exact Hessian: in the measurements of docs/FRONTS.md it converged in about 25
 # iterations where the limited-memory approximation took over 200 and over twenty times as long.
@@ -577,6 +577,18 @@ def _code_version() -> str:
     return digest.hexdigest()[:16]
 
 
+# Road samples are hashed rounded to this (m): the last bits of numpy's sines differ between processors,
+# and a key must name the road, not the machine that sampled it. 1 nm is far below any road's detail.
+ROAD_DIGEST_RESOLUTION = 1e-9
+
+
+def road_digest(samples: np.ndarray) -> str:
+    """SHA-256 of road heights rounded to :data:`ROAD_DIGEST_RESOLUTION` (``-0.0`` counted as ``0.0``)."""
+    decimals = round(-math.log10(ROAD_DIGEST_RESOLUTION))
+    rounded = np.round(np.asarray(samples, dtype=np.float64), decimals) + 0.0
+    return hashlib.sha256(np.ascontiguousarray(rounded).tobytes()).hexdigest()
+
+
 def cache_key(config: EnvConfig, max_rsd: float, max_rtf: float) -> dict[str, Any]:
     """Everything a solution depends on: the road (its samples' hash), timing, force limit, car, bounds, code."""
     road = config.fixed_road()
@@ -586,7 +598,7 @@ def cache_key(config: EnvConfig, max_rsd: float, max_rtf: float) -> dict[str, An
         "format": CACHE_FORMAT,
         "road": config.road.describe(),
         "road_repr": repr(config.road),
-        "road_sha256": hashlib.sha256(np.ascontiguousarray(road).tobytes()).hexdigest(),
+        "road_sha256": road_digest(road),
         "speed": float(config.speed),
         "dt": float(config.dt),
         "physics_dt": float(config.physics_dt),

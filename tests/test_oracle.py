@@ -289,3 +289,14 @@ def test_full_roads_converge_and_keep_the_bounds(kwargs, max_rsd):
     assert res.converged, res.status
     assert res.forces.shape == (1500,) and res.replay_error < 1e-9
     assert res.metrics["peak_rsd"] <= max_rsd * (1 + RTOL) and res.metrics["peak_rtf"] <= 0.95 * (1 + RTOL)
+
+
+def test_the_cache_key_names_the_road_not_the_machine_that_sampled_it() -> None:
+    # numpy's sines differ in their last bits between processors: a key with the raw bytes missed the shipped frontier.
+    road = EnvConfig().fixed_road()
+    assert oracle.road_digest(np.nextafter(road, np.inf)) == oracle.road_digest(road)
+    assert oracle.road_digest(np.nextafter(road, -np.inf)) == oracle.road_digest(road)
+    assert oracle.road_digest(-np.zeros(3)) == oracle.road_digest(np.zeros(3))
+    moved = road.copy()
+    moved[len(road) // 2] += 1e-6  # a micrometre at one sample is another road
+    assert oracle.road_digest(moved) != oracle.road_digest(road)
