@@ -143,7 +143,7 @@ def feature_space(obs_space: spaces.Box, kind: str = DEFAULT_FEATURES) -> spaces
 # The env's default control period, s (susp_gym.envs.config.DEFAULT_DT; not imported: this module stays light).
 DEFAULT_DT = 0.01
 # The env's filter modes, the paper's first (susp_gym.envs.config.FILTER_MODES; likewise not imported).
-FILTER_MODES = ("known_road", "road_free")
+FILTER_MODES = ("known_road", "road_free", "road_preview")
 
 
 @dataclass(frozen=True)
@@ -335,7 +335,8 @@ def check_observation(spec: MemorySpec, env: Any, name: str = "the agent") -> No
     act on the wrong quantities without any error.
     """
     base = env.unwrapped if hasattr(env, "unwrapped") else env
-    mode = getattr(base, "filter_mode", FILTER_MODES[0])
+    # The filter, not the estimate's coordinates (filter_mode): road_free and road_preview share those.
+    mode = getattr(base, "filter", getattr(base, "filter_mode", FILTER_MODES[0]))
     need = observation_needs(spec, mode, getattr(base, "preview_steps", 0), getattr(base, "dt", spec.dt))
     if need:
         kwargs = ", ".join(f"{k}={v!r}" for k, v in need.items())

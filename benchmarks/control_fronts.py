@@ -16,6 +16,9 @@ reference.
 ``--exact-preview S`` gives ``mpc-preview`` the exact road ``S`` seconds ahead,
 ``p_k = z_r(t + k dt) - z_r(t)``, computed from the env's road (``ExactPreview``)
 for an env without its own preview; the episodes then run one by one.
+``--true-state`` feeds every law the true state (relative with a road-free
+filter) in place of the filter's estimate (``TrueState``): what the estimate
+costs the law, one episode at a time.
 """
 
 from __future__ import annotations
@@ -31,7 +34,9 @@ import susp_gym  # noqa: F401  (registers the env)
 from baselines import CONTROLLERS, LQR, Passive
 from baselines.dlqr import SampledRideWeights
 from baselines.lqr import RideWeights
+from susp_gym import core
 from susp_gym.evaluation import evaluate
+from susp_gym.kalman import to_relative
 from susp_gym.metrics import tire_lifted
 
 LQR_VALUES = (3.0, 10.0, 20.0, 30.0, 100.0, 300.0, 1000.0, 3000.0)
@@ -54,6 +59,28 @@ class ExactPreview:
         preview = self.road.height(ahead) - self.road.height(np.array([t]))
         self.k += 1
         return self.controller.predict(np.concatenate([np.asarray(obs).reshape(-1), preview]), state, episode_start)
+
+
+class TrueState:
+    """A controller fed the true state, in the estimate's coordinates, in place of the filter's estimate.
+
+    A diagnostic of what the estimate costs a law: it reads the single env's plant state
+    and road (as :class:`ExactPreview` reads its road), which no policy may do.
+    """
+
+    def __init__(self, controller: Any, env: Any) -> None:
+        self.controller, self.base = controller, env.unwrapped
+        self.relative = self.base.filter_mode == "road_free"
+
+    def predict(self, obs: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True) -> Any:
+        base = self.base
+        x = np.array(base._st[core.S.x : core.S.x + 4])
+        if self.relative:
+            t = base._st[core.S.k] * base.dt
+            x = to_relative(x, base.config.road.height(np.array([t]))[0])
+        obs = np.array(obs, dtype=np.float64).reshape(-1)
+        obs[:4] = x
+        return self.controller.predict(obs, state, episode_start)
 
 
 def family(name: str, weights: dict[str, float]) -> tuple[Callable[[float], Callable[[Any], Any]], tuple[float, ...]]:
@@ -83,6 +110,10 @@ def _exact_preview_factory(cls: Any, value: float, seconds: float, weights: dict
     return make
 
 
+def _true_state_factory(make: Callable[[Any], Any]) -> Callable[[Any], Any]:
+    return lambda env: TrueState(make(env), env)
+
+
 def row(label: str, result: Any) -> str:
     """One member's line: means over episodes, the largest peak |RTF|, the episodes it reached 1 in, failures."""
     summary = result.summary
@@ -106,6 +137,9 @@ def main() -> None:
     parser.add_argument("--env-kwargs", default="{}", help="JSON object passed to gym.make")
     parser.add_argument("--weights", default="{}", help='dlqr/mpc: the other ride weights, e.g. {"tire": 1e5}')
     parser.add_argument("--exact-preview", type=float, default=None, help="seconds of exact preview for mpc-preview")
+    parser.add_argument(
+        "--true-state", action="store_true", help="feed every law the true state in place of the estimate (diagnostic)"
+    )
     args = parser.parse_args()
     env_kwargs = json.loads(args.env_kwargs)
     weights = json.loads(args.weights)
@@ -128,6 +162,9 @@ def main() -> None:
             factory = member(value)
             if args.exact_preview is not None and name.strip() == "mpc-preview":
                 factory = _exact_preview_factory(CONTROLLERS["mpc-preview"], value, args.exact_preview, weights)
+                batch_size = None
+            if args.true_state:
+                factory = _true_state_factory(factory)
                 batch_size = None
             result = evaluate(
                 name, factory, env_kwargs=env_kwargs, episodes=args.episodes, seed=args.seed, batch_size=batch_size

@@ -9,8 +9,9 @@
    block of cars at once, :func:`susp_gym.plant.integrate_period` for one);
 2. the sensors read ``y = H x + v`` at the end of the period (:mod:`susp_gym.sensors`),
    plus the body acceleration when the accelerometer is on;
-3. the Kalman filter predicts with ``[u, z_r]`` (known road, the paper's) or ``u``
-   alone (road-free, relative coordinates) and updates with ``y`` (:mod:`susp_gym.kalman`);
+3. the Kalman filter predicts with ``[u, z_r]`` (known road, the paper's), ``u``
+   alone (road-free, relative coordinates) or ``[u, z_r']`` (road preview: relative
+   coordinates, the road velocity from the preview) and updates with ``y`` (:mod:`susp_gym.kalman`);
 4. RSD, RTF, the reward (:mod:`susp_gym.reward`) and the end-of-episode flags.
 
 The single env calls it for its one car (a batch of one, through
@@ -33,6 +34,7 @@ from numba import njit, prange
 
 from susp_gym.jit_cache import key_on_sources
 from susp_gym.kalman import H_RELATIVE, accelerometer_update, kf_cycle, model_known_road, model_relative
+from susp_gym.models import QUARTER_CAR
 from susp_gym.models.base import record_layout
 from susp_gym.models.quarter_car import P, limit_values
 from susp_gym.plant import FASTMATH, N_PARAMS, F, L, integrate_lanes, integrate_period, lane_fine_row, lane_rows
@@ -52,9 +54,10 @@ if numba.config.THREADING_LAYER == "default" and "NUMBA_THREADING_LAYER" not in 
     numba.config.THREADING_LAYER = "forksafe"
 
 # Everything a car carries between steps: true state x, estimate x_hat, covariance P
-# (row-major), control steps taken, and the actuator force at the end of the last
-# period (N; the lag's and rate limit's memory).
-S, S_SIZE = record_layout((("x", 4), ("xhat", 4), ("cov", 16), ("k", 1), ("force", 1)), "CarState")
+# (row-major), control steps taken, the actuator force at the end of the last
+# period (N; the lag's and rate limit's memory); with the road-preview filter, the road's
+# mean velocity over the coming period as the preview measures it (m/s; the env writes it).
+S, S_SIZE = record_layout((("x", 4), ("xhat", 4), ("cov", 16), ("k", 1), ("force", 1), ("road_rate", 1)), "CarState")
 
 # Everything fixed for a car's episode.
 C, C_SIZE = record_layout(
@@ -85,6 +88,7 @@ C, C_SIZE = record_layout(
 
 FILTER_KNOWN_ROAD = 0  # eq. (18): the road is a known input; x_hat = [z_s, z_s', z_u, z_u']
 FILTER_ROAD_FREE = 1  # relative coordinates, no road knowledge; x_hat = [z_s - z_u, z_s', z_u - z_r, z_u']
+FILTER_ROAD_PREVIEW = 2  # as FILTER_ROAD_FREE, with the previewed road velocity (S.road_rate) a known input
 
 # What a step reports, one row of floats per car: the record every consumer reads by
 # name (``out.view(STEP_RECORD)``), from the env's info to the scored Trajectory.
@@ -115,6 +119,8 @@ N_NOISE_ACC = 5  # with the accelerometer: one more channel, last (so the first 
 # The filters' output matrices as the row-major 8-tuples kf_cycle takes.
 _H_KNOWN = tuple(float(v) for v in H_MATRIX.ravel())
 _H_RELATIVE = tuple(float(v) for v in H_RELATIVE.ravel())
+# The road velocity's column in the relative model (x_rel = T x + D z_r, so x_rel' gains D z_r').
+_ROAD_RATE = tuple(float(v) for v in QUARTER_CAR.relative_transform()[1].ravel())
 
 # Cars per block of step_block: the RK4 loop over a block's cars vectorises from
 # about 16 (4 doubles per AVX2 register); a larger block adds little (a prototype took
@@ -262,6 +268,9 @@ def _finish_step(
             am, g0, g1 = model_relative(e0, e1, e2, e3, p_nom)
             hm = _H_RELATIVE
             u1 = 0.0
+            if cfg[i, C.filter] > 1.5:  # the road-preview filter: the road velocity is a known input
+                g1 = _ROAD_RATE
+                u1 = st[i, S.road_rate]
         else:
             am, g0, g1 = model_known_road(e0, e1, e2, e3, p_nom)
             hm = _H_KNOWN

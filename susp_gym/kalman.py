@@ -614,6 +614,54 @@ def road_free_q(params: QuarterCarParams, dt: float, road_velocity_std: float, f
     return np.asarray(floor, dtype=np.float64).reshape(4) + road_velocity_std**2 * gam[:, 0] ** 2
 
 
+# The road-preview filter's fit of the road velocity: the first 0.1 s of the preview at any dt
+# (10 samples at 10 ms), long enough to average the scanner's noise, short enough that a
+# quadratic follows a bump's slope (docs/CONTROL.md, "Preview in the filter").
+PREVIEW_RATE_SECONDS = 0.1
+# The road-preview filter's road-velocity error beyond the scanner's noise, m/s: what the fit and
+# the held mean miss of a rough road's velocity (content faster than the 0.1 s fit, and within a
+# period). Chosen on the filter's errors over draws of the training roads, not on a scored road
+# (docs/CONTROL.md, "Preview in the filter").
+PREVIEW_RATE_FLOOR = 0.1
+
+
+def preview_rate_weights(preview_steps: int, dt: float, preview_std: float) -> tuple[np.ndarray, float]:
+    """Weights ``c`` of the road's mean velocity over the next period from the preview, and its noise std.
+
+    The preview ``p_j = z_r(t + j dt) - z_r(t) + n_j`` (``n_j`` independent, std
+    ``preview_std``) is exact at lag 0. Without noise, ``w = p_1 / dt``, the mean
+    velocity over ``[t, t + dt]`` exactly. With noise, ``p(tau) = a tau + b tau^2``
+    (through the origin) is fitted by least squares to the first
+    ``m = round(PREVIEW_RATE_SECONDS / dt)`` samples (at least 2, at most
+    ``preview_steps``) and ``w = p(dt) / dt``. Either way ``w = c @ p[:len(c)]``.
+
+    Args:
+        preview_steps: Samples in the preview (>= 1).
+        dt: Control period, s.
+        preview_std: The scanner's noise std, m (0: exact).
+
+    Returns:
+        ``(c, std)``: the weights (1/s) and the standard deviation of ``w``'s noise, m/s.
+    """
+    if preview_steps < 1:
+        raise ValueError(f"the road velocity from a preview needs preview_steps >= 1, got {preview_steps}")
+    m = min(preview_steps, max(2, round(PREVIEW_RATE_SECONDS / dt)))
+    if preview_std == 0.0 or m < 2:
+        c = np.zeros(1)
+        c[0] = 1.0 / dt
+    else:
+        tau = dt * np.arange(1, m + 1)
+        basis = np.stack([tau, tau * tau], axis=1)
+        c = np.array([dt, dt * dt]) @ np.linalg.pinv(basis) / dt
+    return c, float(preview_std * np.linalg.norm(c))
+
+
+def preview_rate_std(preview_steps: int, dt: float, preview_std: float) -> float:
+    """The road-preview filter's default ``road_velocity_std``: the fit's noise with :data:`PREVIEW_RATE_FLOOR`, m/s."""
+    _, noise = preview_rate_weights(preview_steps, dt, preview_std)
+    return math.hypot(noise, PREVIEW_RATE_FLOOR)
+
+
 def to_relative(x: np.ndarray, z_r: np.ndarray | float) -> np.ndarray:
     """Absolute state(s) ``(..., 4)`` and road height(s) to ``[z_s - z_u, z_s', z_u - z_r, z_u']``."""
     return QUARTER_CAR.to_relative_array(x, np.asarray(z_r, dtype=np.float64)[..., None])

@@ -393,7 +393,7 @@ def test_memory_spec_defaults_checks_and_json() -> None:
     assert MemorySpec.from_json(MEMORY.to_json()) == MEMORY
     assert MemorySpec.from_json({"history": 2, "learning_rate": 1e-3}, dt=0.005) == MemorySpec(history=2, dt=0.005)
     for bad, match in [
-        ({"filter": "none"}, r"filter must be one of \['known_road', 'road_free'\]"),
+        ({"filter": "none"}, r"filter must be one of \['known_road', 'road_free', 'road_preview'\]"),
         ({"history": 0}, "history must be an integer >= 1"),
         ({"history": 2.5}, "history"),
         ({"previous_action": 1}, "previous_action must be true or false"),
@@ -768,6 +768,9 @@ def test_an_agent_drives_only_the_observation_it_was_trained_on() -> None:
         agent.with_env(gym.make("QuarterCarActive-v0", filter="road_free", preview_seconds=1.0, dt=0.02))  # 50 too
     with pytest.raises(ValueError, match="observes the 'known_road' filter's estimate; this env's differs"):
         load_agent("ppo-preview", gym.make("QuarterCarActive-v0", **tire))
+    # The road-preview filter's estimate has the road-free one's coordinates, but is another filter's.
+    with pytest.raises(ValueError, match=r"this env's differs \(filter 'road_preview'.*with filter='road_free'"):
+        agent.with_env(gym.make("QuarterCarActive-v0", preview_seconds=0.5, filter="road_preview"))
     bound = agent.with_env(gym.make("QuarterCarActive-v0", **tire))
     assert bound.base is not None and bound.base.filter_mode == "road_free"
     # A run record from before the memory kept the filter: the training env's filter is the agent's.

@@ -106,6 +106,18 @@ class TestOnePhysics:
         actions = square[:, None, None] * np.ones((1, n, 1), np.float32)
         assert _compare_side_by_side(vec, singles, actions, 150) >= n
 
+    def test_batch_equals_single_envs_with_the_road_preview_filter(self):
+        # The filter reads the road velocity the preview writes into each car's state: per car, across autoresets.
+        n, seed = 3, 7
+        kw = {"filter": "road_preview", "preview_seconds": 0.2, "road": "iso8608-C", "episode_seconds": 0.4}
+        vec = QuarterCarVectorEnv(num_envs=n, **kw)
+        obs, _ = vec.reset(seed=seed)
+        singles, obs1 = _singles(n, seed, **kw)
+        np.testing.assert_array_equal(obs, obs1)
+        actions = np.random.default_rng(1).uniform(-1, 1, (53, n, 1)).astype(np.float32)
+        assert _compare_side_by_side(vec, singles, actions, 90) >= 2 * n
+        assert np.all(vec._st[:, core.S.road_rate] != 0.0)
+
     def test_batch_equals_single_with_random_parameters(self):
         n, seed = 3, 2
         kw = {"randomize": True, "episode_seconds": 0.2}

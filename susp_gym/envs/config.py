@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from susp_gym import core
-from susp_gym.kalman import DEFAULT_ROAD_FREE_Q_FLOOR, DEFAULT_ROAD_VELOCITY_STD, road_free_q
+from susp_gym.kalman import DEFAULT_ROAD_FREE_Q_FLOOR, DEFAULT_ROAD_VELOCITY_STD, preview_rate_std, road_free_q
 from susp_gym.params import DAMPER_FORMS, QuarterCarParams
 from susp_gym.plant import N_PARAMS
 from susp_gym.randomization import parse_ranges, sample_params
@@ -35,7 +35,9 @@ DEFAULT_KF_Q_FLOOR = (1e-8, 1e-5, 1e-8, 1e-3)
 DEFAULT_KF_P0 = (1e-6, 1e-4, 1e-6, 1e-4)
 OBS_BOUND_POS = 1.0  # m: far beyond the 0.15 m travel; past it the run has diverged
 OBS_BOUND_VEL = 10.0  # m/s
-FILTER_MODES: tuple[str, ...] = ("known_road", "road_free")
+FILTER_MODES: tuple[str, ...] = ("known_road", "road_free", "road_preview")
+# The filters whose estimate is the relative state [z_s - z_u, z_s', z_u - z_r, z_u'].
+RELATIVE_FILTERS: tuple[str, ...] = ("road_free", "road_preview")
 # m/s (216 km/h): at 2.83 cycles/m, ISO 8608's shortest wave, that is 170 Hz, which 1 ms RK4 still resolves
 MAX_SPEED = 60.0
 # Road samples one car's episode may need (8 bytes each: 80 MB); an episode of 1500 control steps needs 30 001.
@@ -82,7 +84,7 @@ class EnvConfig:
     kf_q: Any = None
     kf_r: Any = None
     filter: str = "known_road"
-    road_velocity_std: float = DEFAULT_ROAD_VELOCITY_STD
+    road_velocity_std: float | None = None
     accelerometer_std: float | None = None
     actuator_bandwidth: float | None = None
     actuator_rate_limit: float | None = None
@@ -157,6 +159,19 @@ class EnvConfig:
         self.kf_r = _vector("kf_r", self.kf_r, 2, "m^2 and (m/s)^2", allow_zero=False)
         if self.filter not in FILTER_MODES:
             raise ValueError(f"filter must be one of {list(FILTER_MODES)}, got {self.filter!r}")
+        self._check_preview()
+        if self.filter == "road_preview" and self.preview_steps == 0:
+            raise ValueError(
+                "filter='road_preview' takes the road velocity from the road preview: give preview_seconds > 0 "
+                "(e.g. 0.5), or use filter='road_free'"
+            )
+        if self.road_velocity_std is None:
+            # The road-preview filter's road velocity is measured: its error is the fit's (kalman.preview_rate_std).
+            self.road_velocity_std = (
+                preview_rate_std(self.preview_steps, self.dt, self.preview_noise_std)
+                if self.filter == "road_preview"
+                else DEFAULT_ROAD_VELOCITY_STD
+            )
         self.road_velocity_std = check_positive("road_velocity_std", self.road_velocity_std, "m/s")
         if self.kf_q is None:
             self.kf_q = self._default_kf_q()
@@ -178,7 +193,6 @@ class EnvConfig:
         if self.actuator_rate_limit is not None:
             self.actuator_rate_limit = check_positive("actuator_rate_limit", self.actuator_rate_limit, "N/s")
         self.reward_weights_array = weights_array(self.reward_weights)
-        self._check_preview()
 
     def _check_preview(self) -> None:
         """Validate the preview options; ``preview_seconds`` becomes the rounded horizon ``preview_steps * dt``."""
@@ -299,7 +313,11 @@ class EnvConfig:
         c[core.C.p_nom : core.C.p_nom + N_PARAMS] = self.nominal_params.as_array()
         c[core.C.bound_pos] = OBS_BOUND_POS
         c[core.C.bound_vel] = OBS_BOUND_VEL
-        c[core.C.filter] = core.FILTER_ROAD_FREE if self.filter == "road_free" else core.FILTER_KNOWN_ROAD
+        c[core.C.filter] = {
+            "known_road": core.FILTER_KNOWN_ROAD,
+            "road_free": core.FILTER_ROAD_FREE,
+            "road_preview": core.FILTER_ROAD_PREVIEW,
+        }[self.filter]
         if self.actuator_bandwidth is not None:
             # First-order lag with its -3 dB point at the bandwidth: tau = 1 / (2 pi f).
             c[core.C.act_decay] = math.exp(-2.0 * math.pi * self.actuator_bandwidth * self.h)
@@ -345,7 +363,15 @@ class ControllerInterface:
 
     @property
     def filter_mode(self) -> str:
-        """What the observation is: ``"known_road"`` (absolute state) or ``"road_free"`` (relative state)."""
+        """What the observation is: ``"known_road"`` (absolute state) or ``"road_free"`` (relative state).
+
+        The road-preview filter's estimate is the relative state too: its mode is ``"road_free"``.
+        """
+        return "road_free" if self.config.filter in RELATIVE_FILTERS else "known_road"
+
+    @property
+    def filter(self) -> str:
+        """Which filter makes the estimate: one of :data:`FILTER_MODES` (the ``filter`` option)."""
         return self.config.filter
 
     @property

@@ -15,6 +15,7 @@ from numba import njit
 
 from susp_gym import core
 from susp_gym.envs.config import OBS_BOUND_POS, OBS_BOUND_VEL, EnvConfig
+from susp_gym.kalman import preview_rate_weights
 from susp_gym.params import QuarterCarParams
 from susp_gym.plant import PHYSICS_RECORD
 
@@ -68,10 +69,13 @@ def _preview_kernel(
     std: float,
     bound: float,
     out: np.ndarray,
+    rate_col: int,
+    rate: np.ndarray,
 ) -> None:
     # RoadPreview.update for the cars `cars`, in one call: a handful of numpy calls per step
     # cost more than the single env's physics. The layout comes in as arguments (k_col), not
-    # as globals, which numba's cache of this file would freeze.
+    # as globals, which numba's cache of this file would freeze. With the road-preview filter
+    # (rate: kalman.preview_rate_weights, else empty) the road velocity it reads goes to st.
     n = out.shape[1]
     for c in range(cars.size):
         i = cars[c]
@@ -86,6 +90,11 @@ def _preview_kernel(
             out[i, j] = min(max(p, -bound), bound)
         if std > 0.0:
             noise_j[i] = jn + 1
+        if rate.size > 0:
+            w = 0.0
+            for j in range(rate.size):
+                w += rate[j] * out[i, j]
+            st[i, rate_col] = w
 
 
 class RoadPreview:
@@ -102,6 +111,10 @@ class RoadPreview:
     generator whenever that generator is new (seeded), drawn in blocks like the
     sensor noise; a new episode discards the rest of its car's block.
 
+    With ``filter="road_preview"`` each update also writes into the car's state
+    row the road's mean velocity over the coming period, as the filter reads it
+    from this preview (:func:`susp_gym.kalman.preview_rate_weights`).
+
     Args:
         config: The env's options (``preview_steps > 0``).
         n_cars: Cars of the env.
@@ -117,6 +130,8 @@ class RoadPreview:
         self._noise = np.zeros((n_cars, self._rows, n)) if self.std > 0 else None
         self._noise_j = np.full(n_cars, self._rows, dtype=np.int64)
         self._rngs: list[np.random.Generator | None] = [None] * n_cars
+        # The road-preview filter's road velocity, written into each car's state row at every update.
+        self._rate = preview_rate_weights(n, config.dt, self.std)[0] if config.filter == "road_preview" else np.zeros(0)
         self._parents: list[np.random.Generator | None] = [None] * n_cars
 
     @staticmethod
@@ -155,7 +170,7 @@ class RoadPreview:
         noise = self._noise if self._noise is not None else _NO_NOISE
         _preview_kernel(
             st, core.S.k, roads, road_index, index, self._stride, self._last, noise, self._noise_j, self.std,
-            OBS_BOUND_POS, self.values,
+            OBS_BOUND_POS, self.values, core.S.road_rate, self._rate,
         )  # fmt: skip
 
     def observe(self, estimates: np.ndarray, index: np.ndarray | slice = slice(None)) -> np.ndarray:

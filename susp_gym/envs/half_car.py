@@ -44,6 +44,7 @@ from susp_gym.reward import reward
 from susp_gym.road import DEFAULT_SPEED
 from susp_gym.sensors import DEFAULT_SENSOR_STD
 
+HALF_CAR_FILTER_MODES = tuple(m for m in FILTER_MODES if m != "road_preview")  # no preview on the half car
 NOISE_BLOCK = 256  # steps of noise drawn from a car's generator at once
 _BIG = 1e300  # diverged scalars are clipped here: finite, and still obviously absurd
 _FLOAT_MAX = np.finfo(np.float64).max
@@ -103,8 +104,11 @@ class HalfCarConfig:
     def __post_init__(self) -> None:
         # The options the quarter car has too are checked by its EnvConfig, with the same errors (the filter
         # here: EnvConfig would design the quarter car's road-free Q).
-        if self.filter not in FILTER_MODES:
-            raise ValueError(f"filter must be one of {list(FILTER_MODES)}, got {self.filter!r}")
+        if self.filter not in HALF_CAR_FILTER_MODES:
+            raise ValueError(
+                f"filter must be one of {list(HALF_CAR_FILTER_MODES)} on the half car (it has no road preview for "
+                f"'road_preview'), got {self.filter!r}"
+            )
         shared = ("noise", "max_force", "dt", "physics_dt", "episode_seconds", "road", "speed", "road_options",
                   "road_velocity_std", "terminate_on_travel", "reward_weights")  # fmt: skip
         checked = EnvConfig(**{name: getattr(self, name) for name in shared}, damper=self.damper)

@@ -52,7 +52,10 @@ class QuarterCarActiveEnv(ControllerInterface, gym.Env):
     inputs as in the paper, turns them into the state estimate the agent sees.
     With ``filter="road_free"`` the filter needs no road: it estimates the
     relative state ``[z_s - z_u, z_s', z_u - z_r, z_u']`` with the road velocity
-    as process noise (docs/ROBUSTNESS.md). An optional body accelerometer
+    as process noise (docs/ROBUSTNESS.md). ``filter="road_preview"`` is the
+    road-free filter told the road velocity over each period, as fitted to the
+    first 0.1 s of the road preview (it needs ``preview_seconds > 0``;
+    docs/CONTROL.md). An optional body accelerometer
     (``accelerometer_std``) adds a third channel to either filter.
 
     The goal is ride comfort (small body acceleration) without using up the
@@ -88,8 +91,8 @@ class QuarterCarActiveEnv(ControllerInterface, gym.Env):
     | 2   | wheel displacement z_u (estimate) | -1  | 1   | m    |
     | 3   | wheel velocity z_u' (estimate)    | -10 | 10  | m/s  |
 
-    With ``filter="road_free"`` the same box holds the relative estimate
-    (``env.unwrapped.filter_mode`` says which):
+    With ``filter="road_free"`` or ``"road_preview"`` the same box holds the
+    relative estimate (``env.unwrapped.filter_mode`` says which; ``filter``, which filter):
 
     | Num | Observation                                  | Min | Max | Unit |
     |-----|----------------------------------------------|-----|-----|------|
@@ -218,9 +221,13 @@ class QuarterCarActiveEnv(ControllerInterface, gym.Env):
     | `sensor_std`          | `(2e-3, 2e-2)`       | sensor noise std: deflection (m), relative velocity (m/s)      |
     | `process_std`         | `(0, 0)`             | process-noise accelerations on body and wheel, m/s^2           |
     | `kf_q`, `kf_r`        | derived              | filter covariance diagonals (Q: 4, R: 2)                       |
-    | `filter`              | `"known_road"`       | `"known_road"` (eq. 18, the paper's) or `"road_free"` (relative |
-    |                       |                      | coordinates, no road knowledge); see Observation Space         |
-    | `road_velocity_std`   | `0.3`                | road-free filter: scale of the unknown road velocity, m/s      |
+    | `filter`              | `"known_road"`       | `"known_road"` (eq. 18, the paper's), `"road_free"` (relative  |
+    |                       |                      | coordinates, no road knowledge) or `"road_preview"` (relative  |
+    |                       |                      | coordinates, the road velocity from the preview); see          |
+    |                       |                      | Observation Space                                              |
+    | `road_velocity_std`   | `0.3`; derived       | road-free filter: scale of the unknown road velocity, m/s;     |
+    |                       |                      | road-preview filter: std of its error, from `preview_std`      |
+    |                       |                      | (0.106 at the defaults)                                        |
     | `accelerometer_std`   | `None` (off)         | body accelerometer noise std, m/s^2; feeds the filter          |
     | `actuator_bandwidth`  | `None` (ideal)       | first-order actuator lag, -3 dB frequency in Hz                |
     | `actuator_rate_limit` | `None` (none)        | largest rate of change of the actuator force, N/s              |
