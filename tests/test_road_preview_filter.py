@@ -17,16 +17,10 @@ from susp_gym.kalman import (
     PREVIEW_RATE_FLOOR,
     fill_model_relative,
     preview_rate_weights,
-    to_relative,
 )
 from susp_gym.models import QUARTER_CAR
 
 PREVIEW = {"filter": "road_preview", "preview_seconds": 0.5}
-# Draws of the training distribution (docs/RL.md's road mix), with seeds no scored episode uses.
-MIX = {
-    "road": "mix",
-    "road_options": {"classes": ["A", "B", "C"], "speed": [10, 25], "height": [0.02, 0.08], "length": [1.0, 4.0]},
-}
 
 
 def test_the_rate_weights_fit_a_quadratic_exactly_and_average_the_noise() -> None:
@@ -104,30 +98,36 @@ def test_the_env_filter_is_a_kalman_filter_with_the_previewed_road_velocity_as_i
     assert worst < 1e-7
 
 
-def _estimation_errors(seed: int, **kwargs) -> np.ndarray:
-    env = gym.make("QuarterCarActive-v0", preview_seconds=0.5, **kwargs)
-    env.reset(seed=seed)
-    err = []
-    while True:
-        obs, _, term, trunc, info = env.step(np.zeros(1, dtype=np.float32))
-        err.append(to_relative(info["state"], info["road"]) - obs[:4])
-        if term or trunc:
-            return np.sqrt(np.mean(np.square(err), axis=0))
-
-
-def test_an_exact_preview_and_exact_sensors_give_the_relative_state() -> None:
+def test_an_exact_preview_and_exact_sensors_give_the_relative_state(benchmark_script) -> None:
     # Noise off: the preview is exact and so is its road velocity; the road-free filter must guess it.
-    told = _estimation_errors(0, filter="road_preview", noise=False)
-    guessed = _estimation_errors(0, filter="road_free", noise=False)
+    errors = benchmark_script("filter_errors").estimation_errors
+    told = errors(0, {**PREVIEW, "noise": False})
+    guessed = errors(0, {"filter": "road_free", "preview_seconds": 0.5, "noise": False})
     assert np.all(told[1:] < 0.1 * guessed[1:]), (told, guessed)  # velocities and the tire deflection
     assert told[2] < 2e-5  # m of tire deflection, against 0.4 mm road-free
 
 
-def test_on_training_roads_the_road_preview_estimate_is_better_than_the_road_free_one() -> None:
-    ratios = [
-        _estimation_errors(seed, filter="road_preview", **MIX) / _estimation_errors(seed, filter="road_free", **MIX)
-        for seed in range(1000, 1004)
-    ]
+def test_on_training_roads_the_road_preview_estimate_is_better_than_the_road_free_one(benchmark_script) -> None:
+    script = benchmark_script("filter_errors")
+    free = {**script.TRAINING_MIX, "filter": "road_free", "preview_seconds": 0.5}
+    told = {**script.TRAINING_MIX, **PREVIEW}
+    ratios = [script.estimation_errors(s, told) / script.estimation_errors(s, free) for s in range(1000, 1004)]
     mean = np.mean(ratios, axis=0)
     assert np.all(mean < 0.95), mean
     assert mean.mean() < 0.9, mean
+
+
+def test_filter_errors_script_prints_each_filter_and_refuses_bad_input(benchmark_script, capsys, monkeypatch) -> None:
+    script = benchmark_script("filter_errors")
+    argv = ["filter_errors.py", "--road", "iso8608-C", "--episodes", "1", "--road-velocity-std", "0.2"]
+    monkeypatch.setattr("sys.argv", [*argv, "--env-kwargs", '{"episode_seconds": 0.5}'])
+    script.main()
+    out = capsys.readouterr().out.splitlines()
+    rows = {line.split("  ")[0].strip(): line.split() for line in out[2:]}
+    assert set(rows) == {"road_free", "road_preview (default)", "road_preview 0.2"}
+    assert rows["road_free"][-5:] == ["1.000"] * 5  # the reference's ratios to itself
+    for bad, match in [(["--episodes", "0"], "--episodes must be >= 1"), (["--env-kwargs", "[1]"], "JSON object")]:
+        monkeypatch.setattr("sys.argv", ["filter_errors.py", *bad])
+        with pytest.raises(SystemExit):
+            script.main()
+        assert match in capsys.readouterr().err
