@@ -614,9 +614,9 @@ def road_free_q(params: QuarterCarParams, dt: float, road_velocity_std: float, f
     return np.asarray(floor, dtype=np.float64).reshape(4) + road_velocity_std**2 * gam[:, 0] ** 2
 
 
-# The road-preview filter's fit of the road velocity: the first 0.1 s of the preview at any dt
-# (10 samples at 10 ms), long enough to average the scanner's noise, short enough that a
-# quadratic follows a bump's slope (docs/CONTROL.md, "Preview in the filter").
+# The span of the preview the road-preview filter fits for the road velocity: 0.1 s at any dt
+# (10 samples at 10 ms), which averages the scanner's noise to a fifth of one sample's; a choice
+# of the benchmark, not tuned (docs/CONTROL.md, "Preview in the filter").
 PREVIEW_RATE_SECONDS = 0.1
 # The road-preview filter's road-velocity error beyond the scanner's noise, m/s: what the fit and
 # the held mean miss of a rough road's velocity (content faster than the 0.1 s fit, and within a
