@@ -65,7 +65,7 @@ class TrueState:
     """A controller fed the true state, in the estimate's coordinates, in place of the filter's estimate.
 
     A diagnostic of what the estimate costs a law: it reads the single env's plant state
-    and road (as :class:`ExactPreview` reads its road), which no policy may do.
+    and road samples, which no policy may do.
     """
 
     def __init__(self, controller: Any, env: Any) -> None:
@@ -75,9 +75,8 @@ class TrueState:
     def predict(self, obs: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True) -> Any:
         base = self.base
         x = np.array(base._st[core.S.x : core.S.x + 4])
-        if self.relative:
-            t = base._st[core.S.k] * base.dt
-            x = to_relative(x, base.config.road.height(np.array([t]))[0])
+        if self.relative:  # the road sample the plant drove on at the observation's time
+            x = to_relative(x, base._road[2 * base.config.n_sub * int(base._st[core.S.k])])
         obs = np.array(obs, dtype=np.float64).reshape(-1)
         obs[:4] = x
         return self.controller.predict(obs, state, episode_start)

@@ -30,6 +30,7 @@ import susp_gym  # noqa: F401  (registers the env)
 from baselines import DLQR, MPC, MPCPreview
 from baselines.dlqr import DEFAULT_WEIGHTS, SampledRideWeights
 from baselines.mpc import DEFAULT_HORIZON, DEFAULT_PREVIEW_WEIGHTS
+from susp_gym.envs.config import FILTER_MODES
 
 
 def time_episode(controller: Any, env: gym.Env, seed: int) -> np.ndarray:
@@ -49,7 +50,7 @@ def time_episode(controller: Any, env: gym.Env, seed: int) -> np.ndarray:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--filter", default="known_road", choices=["known_road", "road_free"])
+    parser.add_argument("--filter", default="known_road", choices=list(FILTER_MODES))
     parser.add_argument("--acc", type=float, default=None, help="acceleration weight q1 (default: the controller's)")
     parser.add_argument("--horizon", type=float, default=DEFAULT_HORIZON, help="MPC horizon, s (default: %(default)s)")
     parser.add_argument("--episodes", type=int, default=1)

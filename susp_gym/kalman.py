@@ -620,8 +620,7 @@ def road_free_q(params: QuarterCarParams, dt: float, road_velocity_std: float, f
 PREVIEW_RATE_SECONDS = 0.1
 # The road-preview filter's road-velocity error beyond the scanner's noise, m/s: what the fit and
 # the held mean miss of a rough road's velocity (content faster than the 0.1 s fit, and within a
-# period). Chosen on the filter's errors over draws of the training roads, not on a scored road
-# (docs/CONTROL.md, "Preview in the filter").
+# period). Chosen on training roads, not on a scored road (docs/CONTROL.md, "Preview in the filter").
 PREVIEW_RATE_FLOOR = 0.1
 
 
@@ -633,7 +632,8 @@ def preview_rate_weights(preview_steps: int, dt: float, preview_std: float) -> t
     velocity over ``[t, t + dt]`` exactly. With noise, ``p(tau) = a tau + b tau^2``
     (through the origin) is fitted by least squares to the first
     ``m = round(PREVIEW_RATE_SECONDS / dt)`` samples (at least 2, at most
-    ``preview_steps``) and ``w = p(dt) / dt``. Either way ``w = c @ p[:len(c)]``.
+    ``preview_steps``) and ``w = p(dt) / dt``; a preview of one sample is not
+    fitted (``p_1 / dt``). Either way ``w = c @ p[:len(c)]``.
 
     Args:
         preview_steps: Samples in the preview (>= 1).

@@ -362,8 +362,8 @@ def test_shipped_agents_act_as_recorded_before_the_memory_options() -> None:
         agent = load_agent(name)
         assert not agent.memory.stateful
         actions, state = agent.predict(obs, deterministic=True)
-        # To float32's last bits: torch's CPU kernels sum in an order of their own per processor (an AMD EPYC
-        # differs from the machine that recorded them by 1.2e-7); a change of the code's defaults moves far more.
+        # To float32's last bits: torch's CPU kernels sum in an order of their own per processor; a change of the
+        # code's defaults moves the actions far more.
         np.testing.assert_allclose(actions.ravel(), np.array(ref[name], dtype=np.float32), rtol=0, atol=1e-6)
         assert state is None
         # One at a time, as the evaluation path calls it (state and episode_start passed).

@@ -292,7 +292,7 @@ def test_full_roads_converge_and_keep_the_bounds(kwargs, max_rsd):
 
 
 def test_the_cache_key_names_the_road_not_the_machine_that_sampled_it() -> None:
-    # numpy's sines differ in their last bits between processors: a key with the raw bytes missed the shipped frontier.
+    # numpy's sines may differ in their last bits between processors: the key must not.
     road = EnvConfig().fixed_road()
     assert oracle.road_digest(np.nextafter(road, np.inf)) == oracle.road_digest(road)
     assert oracle.road_digest(np.nextafter(road, -np.inf)) == oracle.road_digest(road)

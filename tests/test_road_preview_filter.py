@@ -12,11 +12,13 @@ import scipy.linalg
 from susp_gym import core
 from susp_gym.envs.config import EnvConfig
 from susp_gym.kalman import (
+    DEFAULT_ROAD_FREE_Q_FLOOR,
     DEFAULT_ROAD_VELOCITY_STD,
     H_RELATIVE,
     PREVIEW_RATE_FLOOR,
     fill_model_relative,
     preview_rate_weights,
+    road_free_q,
 )
 from susp_gym.models import QUARTER_CAR
 
@@ -32,7 +34,7 @@ def test_the_rate_weights_fit_a_quadratic_exactly_and_average_the_noise() -> Non
         # p(tau) = a tau + b tau^2: the mean velocity over the next period is (a dt + b dt^2) / dt.
         assert c @ (a * tau + b * tau**2) == pytest.approx(a + b * dt, rel=1e-12)
     assert std == pytest.approx(0.002 * np.linalg.norm(c), rel=1e-12)
-    assert std < 0.25 * 0.002 / dt  # a fifth of the noise of the first sample alone, p_1 / dt
+    assert std < 0.2 * 0.002 / dt  # under a fifth of the noise of the first sample alone, p_1 / dt
     exact, zero = preview_rate_weights(50, dt, 0.0)
     np.testing.assert_array_equal(exact, [1.0 / dt])  # p_1 / dt: the mean velocity itself
     assert zero == 0.0
@@ -47,6 +49,10 @@ def test_the_option_needs_a_preview_and_derives_its_road_velocity_std() -> None:
     cfg = EnvConfig(**PREVIEW)
     noise = preview_rate_weights(cfg.preview_steps, cfg.dt, cfg.preview_std)[1]
     assert cfg.road_velocity_std == pytest.approx(math.hypot(noise, PREVIEW_RATE_FLOOR))
+    # Its Q is the road-free filter's design with that std: the road velocity's error, not the velocity itself.
+    floor = np.array(DEFAULT_ROAD_FREE_Q_FLOOR)
+    np.testing.assert_allclose(cfg.kf_q, road_free_q(cfg.nominal_params, cfg.dt, cfg.road_velocity_std, floor))
+    assert np.all(cfg.kf_q < EnvConfig(filter="road_free").kf_q)
     assert EnvConfig(**PREVIEW, noise=False).road_velocity_std == pytest.approx(PREVIEW_RATE_FLOOR)
     assert EnvConfig(**PREVIEW, road_velocity_std=0.2).road_velocity_std == 0.2  # the user's value stands
     assert EnvConfig(filter="road_free").road_velocity_std == DEFAULT_ROAD_VELOCITY_STD
@@ -64,9 +70,10 @@ def _zoh(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarra
     return e[:n, :n], e[:n, n:]
 
 
-def test_the_env_filter_is_a_kalman_filter_with_the_previewed_road_velocity_as_input() -> None:
+@pytest.mark.parametrize("dt", [0.01, 0.02])
+def test_the_env_filter_is_a_kalman_filter_with_the_previewed_road_velocity_as_input(dt: float) -> None:
     # An independent filter (scipy's expm, dense matrices) fed the env's measurements, forces and previews.
-    env = gym.make("QuarterCarActive-v0", road="iso8608-C", speed=20.0, episode_seconds=2.0, **PREVIEW)
+    env = gym.make("QuarterCarActive-v0", road="iso8608-C", speed=20.0, episode_seconds=4.0, dt=dt, **PREVIEW)
     base = env.unwrapped
     cfg = base.config
     _, info = env.reset(seed=3)
@@ -104,7 +111,7 @@ def test_an_exact_preview_and_exact_sensors_give_the_relative_state(benchmark_sc
     told = errors(0, {**PREVIEW, "noise": False})
     guessed = errors(0, {"filter": "road_free", "preview_seconds": 0.5, "noise": False})
     assert np.all(told[1:] < 0.1 * guessed[1:]), (told, guessed)  # velocities and the tire deflection
-    assert told[2] < 2e-5  # m of tire deflection, against 0.4 mm road-free
+    assert told[2] < 2e-5  # m of tire deflection
 
 
 def test_on_training_roads_the_road_preview_estimate_is_better_than_the_road_free_one(benchmark_script) -> None:

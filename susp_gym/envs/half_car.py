@@ -105,10 +105,8 @@ class HalfCarConfig:
         # The options the quarter car has too are checked by its EnvConfig, with the same errors (the filter
         # here: EnvConfig would design the quarter car's road-free Q).
         if self.filter not in HALF_CAR_FILTER_MODES:
-            raise ValueError(
-                f"filter must be one of {list(HALF_CAR_FILTER_MODES)} on the half car (it has no road preview for "
-                f"'road_preview'), got {self.filter!r}"
-            )
+            why = " (the half car has no road preview for 'road_preview')" if self.filter == "road_preview" else ""
+            raise ValueError(f"filter must be one of {list(HALF_CAR_FILTER_MODES)}{why}, got {self.filter!r}")
         shared = ("noise", "max_force", "dt", "physics_dt", "episode_seconds", "road", "speed", "road_options",
                   "road_velocity_std", "terminate_on_travel", "reward_weights")  # fmt: skip
         checked = EnvConfig(**{name: getattr(self, name) for name in shared}, damper=self.damper)
