@@ -336,7 +336,7 @@ def check_observation(spec: MemorySpec, env: Any, name: str = "the agent") -> No
     """
     base = env.unwrapped if hasattr(env, "unwrapped") else env
     # The filter, not the estimate's coordinates (filter_mode): road_free and road_preview share those.
-    mode = getattr(base, "filter", getattr(base, "filter_mode", FILTER_MODES[0]))
+    mode = getattr(base, "filter", FILTER_MODES[0])
     need = observation_needs(spec, mode, getattr(base, "preview_steps", 0), getattr(base, "dt", spec.dt))
     if need:
         kwargs = ", ".join(f"{k}={v!r}" for k, v in need.items())

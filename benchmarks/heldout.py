@@ -82,7 +82,7 @@ def envelope_rms(points: list[tuple[float, float]], rsd: float) -> tuple[float, 
 def model_env_kwargs(agent: Any, env_kwargs: dict[str, Any]) -> dict[str, Any]:
     """A model's env on a road: the road's (``env_kwargs``), with the filter the model was trained on first."""
     spec = getattr(agent, "memory", None)
-    own = {k: v for k, v in (spec.observation_kwargs() if spec else {}).items() if k == "filter"}
+    own = {"filter": spec.filter} if spec is not None else {}
     return {**own, **env_kwargs}  # the preview is the road's (--preview-seconds)
 
 

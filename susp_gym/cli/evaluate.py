@@ -189,6 +189,9 @@ def observation_options(name: str, env_kwargs: dict[str, Any], trust_model: bool
     return need
 
 
+MPC_INSTALL = "pip install -e '.[mpc]'"  # the extra of every requires_modules today (osqp, baselines.mpc)
+
+
 def _missing_modules(name: str, trust_model: bool = False) -> list[str]:
     """The optional packages policy ``name`` needs and this install lacks (a controller's, an agent's base law's)."""
     cls = CONTROLLERS.get(name)
@@ -209,7 +212,7 @@ def check_observations(
     for n, need in options.items():
         missing = _missing_modules(n, trust_model)
         if missing:
-            raise ValueError(f"{n} needs {', '.join(missing)}: pip install -e '.[mpc]'")
+            raise ValueError(f"{n} needs {', '.join(missing)}: {MPC_INSTALL}")
         if one_env and need:
             raise ValueError(
                 f"{n} observes {describe_observation(need)}: a front's members share one env, so give "
@@ -228,7 +231,7 @@ def _can_run(name: str, env_kwargs: dict[str, Any]) -> bool:
         return False
     missing = _missing_modules(name)
     if missing:
-        print(f"note: skipping {name}: needs {', '.join(missing)} (pip install -e '.[mpc]')", file=sys.stderr)
+        print(f"note: skipping {name}: needs {', '.join(missing)} ({MPC_INSTALL})", file=sys.stderr)
     return not missing
 
 
