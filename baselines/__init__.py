@@ -4,7 +4,7 @@
 env with ``Controller.from_env(env)`` (nominal model, control period, force limit).
 """
 
-from baselines.base import Controller
+from baselines.base import Controller, ForceLowPass
 from baselines.dlqr import DLQR
 from baselines.lqr import LQR, SDRELQR
 from baselines.mpc import MPC, MPCPreview
@@ -24,6 +24,7 @@ __all__ = [
     "PISMC",
     "SDRELQR",
     "Controller",
+    "ForceLowPass",
     "MPCPreview",
     "PaperPISMC",
     "Passive",

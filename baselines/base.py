@@ -164,3 +164,63 @@ class Controller:
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(dt={self.dt}, max_force={self.max_force})"
+
+
+def low_pass_gain(cutoff_hz: float, dt: float) -> float:
+    """Gain ``g = 1 - exp(-2 pi f dt)`` of the first-order low-pass ``a_k = a_{k-1} + g (u_k - a_{k-1})``."""
+    ok = not isinstance(cutoff_hz, bool) and isinstance(cutoff_hz, (int, float, np.integer, np.floating))
+    if not ok or not 0 < cutoff_hz < np.inf:
+        raise ValueError(f"cutoff must be a number > 0 (Hz), got {cutoff_hz!r}")
+    if not (np.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be > 0 s, got {dt}")
+    return float(-np.expm1(-2.0 * np.pi * float(cutoff_hz) * float(dt)))
+
+
+class ForceLowPass:
+    """A policy whose actions pass a first-order low-pass filter before they reach the actuator.
+
+    ``a_k = a_{k-1} + g (u_k - a_{k-1})`` with ``g`` of :func:`low_pass_gain`,
+    ``a = 0`` at every episode start: the filter of an agent's
+    ``action_filter_hz`` (``agents.features.MemorySpec``), here around any
+    policy with stable-baselines3's ``predict``. What it removes is the
+    period-to-period chatter that estimation and preview noise put into a law's
+    force; the zero-order hold applies each step of it to the body at once.
+    The inner policy does not model the filter.
+
+    ``state`` is ``(last applied actions (n, 1), the inner policy's state)``.
+
+    Args:
+        policy: The filtered policy.
+        cutoff_hz: Half-power frequency of the filter, Hz.
+        dt: Control period, s.
+    """
+
+    def __init__(self, policy: Any, cutoff_hz: float, dt: float) -> None:
+        self.policy = policy
+        self.cutoff_hz = float(cutoff_hz)
+        self.gain = low_pass_gain(cutoff_hz, dt)
+        self.name = f"{getattr(policy, 'name', type(policy).__name__)} lp{self.cutoff_hz:g}"
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: tuple[np.ndarray, Any] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, Any]]:
+        """stable-baselines3's ``predict``: the filtered actions in [-1, 1] and the new state."""
+        obs = np.asarray(observation)
+        single = obs.ndim == 1
+        n = 1 if single else obs.shape[0]
+        last, inner = (np.zeros((n, 1)), None) if state is None else state
+        raw, inner = self.policy.predict(observation, inner, episode_start, deterministic)
+        raw = np.asarray(raw, dtype=np.float64).reshape(n, 1)
+        last = np.array(last, dtype=np.float64).reshape(n, 1)
+        if episode_start is not None:
+            last[np.asarray(episode_start, dtype=bool).reshape(-1)] = 0.0
+        applied = last + self.gain * (raw - last)
+        action = applied.astype(np.float32)
+        return (action[0] if single else action), (applied, inner)
+
+    def __repr__(self) -> str:
+        return f"ForceLowPass({self.policy!r}, cutoff_hz={self.cutoff_hz:g})"

@@ -9,16 +9,17 @@ Each family member is scored by :func:`susp_gym.evaluation.evaluate` exactly as
 also fix a random road's realisation). The ``lqr`` family is the continuous
 :class:`baselines.lqr.LQR` with ``RideWeights(acc=q1)``. Prints one row per
 member: the knob, the means over episodes of RMS and peak z_s'', peak RSD and
-peak RTF, the number of failed episodes, the largest peak |RTF| and the number
-of episodes in which it reached 1 (the tire lifted); passive first, as the
-reference.
+peak RTF, the number of failed episodes, the largest peak |RTF|, the number
+of episodes in which it reached 1 (the tire lifted) and the RMS force rate (N/s);
+passive first, as the reference.
 
 ``--exact-preview S`` gives ``mpc-preview`` the exact road ``S`` seconds ahead,
 ``p_k = z_r(t + k dt) - z_r(t)``, computed from the env's road (``ExactPreview``)
 for an env without its own preview; the episodes then run one by one.
 ``--true-state`` feeds every law the true state (relative with a road-free
 filter) in place of the filter's estimate (``TrueState``): what the estimate
-costs the law, one episode at a time.
+costs the law, one episode at a time. ``--force-cutoff F`` passes every law's
+force through a first-order low-pass at ``F`` Hz (:class:`baselines.ForceLowPass`).
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from typing import Any
 import numpy as np
 
 import susp_gym  # noqa: F401  (registers the env)
-from baselines import CONTROLLERS, LQR, Passive
+from baselines import CONTROLLERS, LQR, ForceLowPass, Passive
 from baselines.dlqr import SampledRideWeights
 from baselines.lqr import RideWeights
 from susp_gym import core
@@ -113,6 +114,10 @@ def _true_state_factory(make: Callable[[Any], Any]) -> Callable[[Any], Any]:
     return lambda env: TrueState(make(env), env)
 
 
+def _low_pass_factory(make: Callable[[Any], Any], cutoff_hz: float) -> Callable[[Any], Any]:
+    return lambda env: ForceLowPass(make(env), cutoff_hz, env.unwrapped.dt)
+
+
 def row(label: str, result: Any) -> str:
     """One member's line: means over episodes, the largest peak |RTF|, the episodes it reached 1 in, failures."""
     summary = result.summary
@@ -121,7 +126,7 @@ def row(label: str, result: Any) -> str:
     return (
         f"{label:<22}{summary['rms_acc']:>9.4f}{summary['peak_acc']:>9.4f}"
         f"{summary['peak_rsd']:>9.4f}{summary['peak_rtf']:>9.4f}{failures:>6d}"
-        f"{summary['max_peak_rtf']:>9.4f}{lifted:>8d}"
+        f"{summary['max_peak_rtf']:>9.4f}{lifted:>8d}{summary['rms_force_rate']:>9.0f}"
     )
 
 
@@ -139,6 +144,12 @@ def main() -> None:
     parser.add_argument(
         "--true-state", action="store_true", help="feed every law the true state in place of the estimate (diagnostic)"
     )
+    parser.add_argument(
+        "--force-cutoff",
+        type=float,
+        default=None,
+        help="pass every law's force through a first-order low-pass at this cut-off, Hz (baselines.ForceLowPass)",
+    )
     args = parser.parse_args()
     env_kwargs = json.loads(args.env_kwargs)
     weights = json.loads(args.weights)
@@ -148,7 +159,7 @@ def main() -> None:
     seeds = f"seeds {args.seed}..{args.seed + args.episodes - 1}"
     print(f"env kwargs {env_kwargs}; weights {weights}; {args.episodes} episodes, {seeds}")
     header = f"{'member':<22}{'RMS acc':>9}{'pk acc':>9}{'pk RSD':>9}{'pk RTF':>9}{'fail':>6}"
-    header += f"{'max RTF':>9}{'lifted':>8}"
+    header += f"{'max RTF':>9}{'lifted':>8}{'F rate':>9}"
     passive = evaluate("passive", Passive.from_env, env_kwargs=env_kwargs, episodes=args.episodes, seed=args.seed)
     print(header)
     print(row("passive", passive))
@@ -165,6 +176,8 @@ def main() -> None:
             if args.true_state:
                 factory = _true_state_factory(factory)
                 batch_size = None
+            if args.force_cutoff is not None:
+                factory = _low_pass_factory(factory, args.force_cutoff)
             result = evaluate(
                 name, factory, env_kwargs=env_kwargs, episodes=args.episodes, seed=args.seed, batch_size=batch_size
             )

@@ -1,0 +1,107 @@
+"""baselines.ForceLowPass: a first-order low-pass between any policy and the actuator."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from agents.agent import Agent
+from agents.features import MemorySpec
+from baselines import CONTROLLERS, ForceLowPass
+from baselines.base import low_pass_gain
+from baselines.dlqr import SampledRideWeights
+from susp_gym.evaluation import evaluate
+
+
+class _Sequence:
+    """A stateless policy that returns the next row of ``values`` (n, 1) at every call."""
+
+    def __init__(self, values: np.ndarray) -> None:
+        self.values = values
+        self.k = 0
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        out = self.values[self.k]
+        self.k += 1
+        n = 1 if np.ndim(observation) == 1 else len(observation)
+        return np.full((n, 1), out, dtype=np.float32), state
+
+
+def test_gain_is_the_exact_discretisation_of_the_first_order_lag() -> None:
+    # A step passes as 1 - exp(-t / tau) at the samples, tau = 1 / (2 pi f).
+    f, dt = 15.0, 0.01
+    g = low_pass_gain(f, dt)
+    steps = np.arange(1, 30)
+    response = 1.0 - (1.0 - g) ** steps
+    np.testing.assert_allclose(response, 1.0 - np.exp(-steps * dt * 2 * math.pi * f), rtol=1e-12)
+    with pytest.raises(ValueError, match="cutoff must be a number > 0"):
+        low_pass_gain(0.0, dt)
+    with pytest.raises(ValueError, match="cutoff must be a number > 0"):
+        low_pass_gain(True, dt)
+    with pytest.raises(ValueError, match="dt must be > 0"):
+        low_pass_gain(5.0, -0.01)
+
+
+def test_sinusoid_at_the_cutoff_is_attenuated_to_the_filters_own_gain() -> None:
+    # The steady-state gain of a_k = a_{k-1} + g (u_k - a_{k-1}) at frequency w is |g / (1 - (1 - g) e^{-jw dt})|;
+    # at a cut-off well below the sampling rate it is close to the continuous 1 / sqrt(2).
+    f, dt = 2.0, 0.001
+    lp = ForceLowPass(_Sequence(0.5 * np.sin(2 * math.pi * f * dt * np.arange(20000))), f, dt)
+    obs = np.zeros(4, dtype=np.float32)
+    state, out = None, []
+    for _ in range(20000):
+        a, state = lp.predict(obs, state)
+        out.append(float(a[0]))
+    tail = np.array(out[10000:])
+    g = low_pass_gain(f, dt)
+    exact = abs(g / (1 - (1 - g) * np.exp(-1j * 2 * math.pi * f * dt)))
+    assert np.max(np.abs(tail)) / 0.5 == pytest.approx(exact, rel=2e-3)
+    assert exact == pytest.approx(1 / math.sqrt(2), rel=0.01)
+
+
+def test_it_is_the_agents_action_filter() -> None:
+    # The same raw actions through the agent's action_filter_hz and through ForceLowPass give the same actions.
+    rng = np.random.default_rng(3)
+    raw = rng.uniform(-1, 1, size=60)
+    spec = MemorySpec(action_filter_hz=15.0, dt=0.01)
+    agent = Agent(_Sequence(raw), memory=spec)
+    lp = ForceLowPass(_Sequence(raw), 15.0, 0.01)
+    obs = np.zeros((2, 4), dtype=np.float32)
+    s_agent = s_lp = None
+    for k in range(60):
+        start = np.full(2, k in (0, 30))
+        a1, s_agent = agent.predict(obs, state=s_agent, episode_start=start)
+        a2, s_lp = lp.predict(obs, state=s_lp, episode_start=start)
+        np.testing.assert_allclose(a2, a1, atol=1e-6)
+    # The episode start at step 30 restarted the filter from zero force.
+    assert s_lp is not None
+
+
+def test_episode_start_resets_only_its_own_rows() -> None:
+    lp = ForceLowPass(_Sequence(np.ones(3)), 5.0, 0.01)
+    obs = np.zeros((2, 4), dtype=np.float32)
+    a0, s = lp.predict(obs)
+    a1, s = lp.predict(obs, s, episode_start=np.array([True, False]))
+    g = low_pass_gain(5.0, 0.01)
+    np.testing.assert_allclose(a0[:, 0], [g, g], rtol=1e-6)
+    np.testing.assert_allclose(a1[:, 0], [g, g + g * (1 - g)], rtol=1e-6)
+
+
+def test_low_pass_preview_law_has_a_smoother_force_and_keeps_the_ride() -> None:
+    # On the paper road with the env's sensor and scanner noise, the filter removes the chatter the noise puts
+    # into the force (lower force rate) and the law still rides far below passive.
+    pytest.importorskip("osqp")
+    w = SampledRideWeights(acc=30.0, tire=1e6)
+    kw = {"filter": "road_preview", "preview_seconds": 0.5}
+
+    def law(env):
+        return CONTROLLERS["mpc-preview"].from_env(env, weights=w)
+
+    raw = evaluate("raw", law, kw, episodes=2)
+    smooth = evaluate("lp", lambda env: ForceLowPass(law(env), 15.0, env.unwrapped.dt), kw, episodes=2)
+    passive = evaluate("passive", CONTROLLERS["passive"].from_env, kw, episodes=2)
+    assert smooth.summary["rms_force_rate"] < 0.8 * raw.summary["rms_force_rate"]
+    assert smooth.summary["rms_acc"] < 0.6 * passive.summary["rms_acc"]
+    assert smooth.summary["peak_acc"] < raw.summary["peak_acc"]
