@@ -197,6 +197,17 @@ def read_reference(
     return earlier
 
 
+def selected_at(run: Path) -> int | None:
+    """Steps of the checkpoint a trial's ``best_model.zip`` holds (train.py's rule, ``selection_key``); None unknown."""
+    from susp_gym.metrics import selection_key
+
+    log = run / "evaluations.jsonl"
+    if not log.is_file():
+        return None
+    evals = [json.loads(line) for line in log.read_text().splitlines() if line.strip()]
+    return int(min(evals, key=selection_key)["timesteps"]) if evals else None
+
+
 def models_of(args: argparse.Namespace) -> tuple[dict[str, str], list[str]]:
     """Label -> model path (or shipped name), from the arguments and ``--sweep``'s trials; the trials' labels."""
     from agents.agent import model_label
@@ -297,6 +308,8 @@ def main(argv: list[str] | None = None) -> int:
         rows = {}
         for label, agent in loaded.items():
             row = score_model(label, agent, {**env_kwargs, **agent_kwargs}, args.episodes)
+            if label in sweep_models:
+                row["selected_at_timesteps"] = selected_at(args.sweep / "runs" / label)
             row["vs_passive"] = row["rms_acc"] / passive["rms_acc"] - 1.0
             front_rms, row["front_side"] = envelope_rms(points, row["peak_rsd"])
             row["front_rms"] = front_rms
@@ -325,6 +338,8 @@ def main(argv: list[str] | None = None) -> int:
         print("|---|---|---|---|---|---|---|---|---|---|")
         table = [("passive", passive), *defaults.items(), *reference.items(), *rows.items()]
         for label, r in table:
+            if r.get("selected_at_timesteps") is not None:
+                label = f"{label} (best at {r['selected_at_timesteps'] / 1e3:g}k)"
             vp = "-" if label == "passive" else f"{r['rms_acc'] / passive['rms_acc'] - 1:+.1%}"
             vf = f"{r['vs_front']:.3f}{r['front_side']}" if "vs_front" in r else "-"
             mark = " (!)" if r["failures"] else ""

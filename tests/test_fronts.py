@@ -262,3 +262,19 @@ def test_heldout_scores_against_the_reference_rows_it_is_given(tmp_path, benchma
     ref.write_text(json.dumps({"episodes": 5, "preview_seconds": 0.0, "roads": dict.fromkeys(heldout.ROADS, road)}))
     with pytest.raises(SystemExit, match="no rows for road"):
         heldout.main(["ppo-residual", "--episodes", "5", "--reference", str(ref), "--road", '{"road": "iso8608-B"}'])
+
+
+def test_heldout_names_the_checkpoint_a_trials_best_model_holds(tmp_path, benchmark_script):
+    """--sweep rows say at how many steps the trial's best model was saved (train.py's selection_key)."""
+    heldout = benchmark_script("heldout")
+    run = tmp_path / "runs" / "ppo-c00-s0"
+    run.mkdir(parents=True)
+    rows = [
+        {"timesteps": 0, "failure_rate": 0.0, "outside_limits": 0, "rms_acc_completed": 0.9, "rms_acc": 0.9},
+        {"timesteps": 25000, "failure_rate": 0.0, "outside_limits": 0, "rms_acc_completed": 0.5, "rms_acc": 0.5},
+        # Lower RMS, but an episode ended early: ending early ranks first.
+        {"timesteps": 50000, "failure_rate": 0.1, "outside_limits": 0, "rms_acc_completed": 0.4, "rms_acc": 0.4},
+    ]
+    (run / "evaluations.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
+    assert heldout.selected_at(run) == 25000
+    assert heldout.selected_at(tmp_path / "runs" / "missing") is None
