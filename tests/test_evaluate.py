@@ -45,6 +45,7 @@ def test_policy_all_out_dir_writes_every_file(tmp_path, capsys):
     assert "paper pismc" in printed and "paper lqr" in printed and "paper passive" in printed
     assert 'mpc-preview, ppo-preview: on the same road, car and noise seeds with {"preview_seconds": 0.5}' in printed
     assert 'ppo-preview-tire, sac-preview-tire: on the same road, car and noise seeds with {"filter"' in printed
+    assert 'ppo-preview-smooth: on the same road, car and noise seeds with {"filter": "road_preview"' in printed
 
     rows = json.loads((out / "metrics.json").read_text())
     assert [r["policy"] for r in rows] == expected  # controllers, then shipped agents
@@ -52,6 +53,8 @@ def test_policy_all_out_dir_writes_every_file(tmp_path, capsys):
         added = {"preview_seconds": 0.5} if row["policy"] in seers else {}
         if row["policy"].endswith("-preview-tire"):  # the shipped agents trained on the road-free filter
             added = {"preview_seconds": 0.5, "filter": "road_free"}
+        if row["policy"] == "ppo-preview-smooth":  # trained on the road-preview filter
+            added = {"preview_seconds": 0.5, "filter": "road_preview"}
         assert row["env_kwargs"] == {"episode_seconds": 2.0, **added}, row["policy"]
     for row in rows:
         assert row["episodes"] == 2
