@@ -233,7 +233,9 @@ class MemorySpec:
         """``g = 1 - exp(-2 pi f dt)`` of the action filter; 1.0 (the raw action applied) without one."""
         if self.action_filter_hz is None:
             return 1.0
-        return -math.expm1(-2.0 * math.pi * self.action_filter_hz * self.dt)
+        from baselines.base import low_pass_gain  # the one definition (baselines.ForceLowPass uses it too)
+
+        return low_pass_gain(self.action_filter_hz, self.dt)
 
     def n_inputs(self, kind: str = DEFAULT_FEATURES) -> int:
         """Length of the vector the network sees."""

@@ -72,7 +72,7 @@ def ship(
 
     from agents.features import check_observation
     from susp_gym.evaluation import evaluate
-    from susp_gym.metrics import selection_key
+    from susp_gym.metrics import best_checkpoint
 
     record = json.loads((run_dir / CONFIG_NAME).read_text())
     agent = load_agent(run_dir / model_file)  # weights and JSON only
@@ -92,9 +92,7 @@ def ship(
     evaluation["episodes"] = episodes
     evaluation["env_kwargs"] = score_kwargs
     evaluation["seeds"] = f"0..{episodes - 1}"
-    best_at = None
-    if model_file == "best_model.zip" and evals:  # train.py's rule (selection_key)
-        best_at = min(evals, key=selection_key)["timesteps"]
+    best_at = best_checkpoint(evals) if model_file == "best_model.zip" else None  # train.py's rule
     out = {
         "name": name,
         "algo": record["algo"],

@@ -171,8 +171,8 @@ def low_pass_gain(cutoff_hz: float, dt: float) -> float:
     ok = not isinstance(cutoff_hz, bool) and isinstance(cutoff_hz, (int, float, np.integer, np.floating))
     if not ok or not 0 < cutoff_hz < np.inf:
         raise ValueError(f"cutoff must be a number > 0 (Hz), got {cutoff_hz!r}")
-    if not (np.isfinite(dt) and dt > 0):
-        raise ValueError(f"dt must be > 0 s, got {dt}")
+    if isinstance(dt, bool) or not isinstance(dt, (int, float, np.integer, np.floating)) or not 0 < dt < np.inf:
+        raise ValueError(f"dt must be a number > 0 (s), got {dt!r}")
     return float(-np.expm1(-2.0 * np.pi * float(cutoff_hz) * float(dt)))
 
 
@@ -180,12 +180,10 @@ class ForceLowPass:
     """A policy whose actions pass a first-order low-pass filter before they reach the actuator.
 
     ``a_k = a_{k-1} + g (u_k - a_{k-1})`` with ``g`` of :func:`low_pass_gain`,
-    ``a = 0`` at every episode start: the filter of an agent's
-    ``action_filter_hz`` (``agents.features.MemorySpec``), here around any
-    policy with stable-baselines3's ``predict``. What it removes is the
-    period-to-period chatter that estimation and preview noise put into a law's
-    force; the zero-order hold applies each step of it to the body at once.
-    The inner policy does not model the filter.
+    ``u_k`` the inner policy's action clipped to [-1, 1] and ``a = 0`` at every
+    episode start: the filter of an agent's ``action_filter_hz``
+    (``agents.features.MemorySpec``), here around any policy with
+    stable-baselines3's ``predict``. The inner policy does not model the filter.
 
     ``state`` is ``(last applied actions (n, 1), the inner policy's state)``.
 
@@ -214,7 +212,7 @@ class ForceLowPass:
         n = 1 if single else obs.shape[0]
         last, inner = (np.zeros((n, 1)), None) if state is None else state
         raw, inner = self.policy.predict(observation, inner, episode_start, deterministic)
-        raw = np.asarray(raw, dtype=np.float64).reshape(n, 1)
+        raw = np.clip(np.asarray(raw, dtype=np.float64).reshape(n, 1), -1.0, 1.0)
         last = np.array(last, dtype=np.float64).reshape(n, 1)
         if episode_start is not None:
             last[np.asarray(episode_start, dtype=bool).reshape(-1)] = 0.0

@@ -119,7 +119,8 @@ def _low_pass_factory(make: Callable[[Any], Any], cutoff_hz: float) -> Callable[
 
 
 def row(label: str, result: Any) -> str:
-    """One member's line: means over episodes, the largest peak |RTF|, the episodes it reached 1 in, failures."""
+    """One member's line: means over episodes, failures, the largest peak |RTF|, the episodes it reached 1 in,
+    the RMS force rate."""
     summary = result.summary
     failures = round(summary["failure_rate"] * summary["episodes"])
     lifted = tire_lifted(result.episodes)
@@ -130,7 +131,7 @@ def row(label: str, result: Any) -> str:
     )
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--family", default="lqr,dlqr", help="comma-separated: lqr, dlqr, mpc, mpc-preview")
     parser.add_argument("--values", default=None, help="comma-separated knob values (default: the family's)")
@@ -150,14 +151,15 @@ def main() -> None:
         default=None,
         help="pass every law's force through a first-order low-pass at this cut-off, Hz (baselines.ForceLowPass)",
     )
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     env_kwargs = json.loads(args.env_kwargs)
     weights = json.loads(args.weights)
     for key in ("road", "speed"):
         if getattr(args, key) is not None:
             env_kwargs[key] = getattr(args, key)
     seeds = f"seeds {args.seed}..{args.seed + args.episodes - 1}"
-    print(f"env kwargs {env_kwargs}; weights {weights}; {args.episodes} episodes, {seeds}")
+    low_pass = f"; force low-pass {args.force_cutoff:g} Hz" if args.force_cutoff is not None else ""
+    print(f"env kwargs {env_kwargs}; weights {weights}; {args.episodes} episodes, {seeds}{low_pass}")
     header = f"{'member':<22}{'RMS acc':>9}{'pk acc':>9}{'pk RSD':>9}{'pk RTF':>9}{'fail':>6}"
     header += f"{'max RTF':>9}{'lifted':>8}{'F rate':>9}"
     passive = evaluate("passive", Passive.from_env, env_kwargs=env_kwargs, episodes=args.episodes, seed=args.seed)

@@ -235,6 +235,11 @@ def selection_key(row: dict[str, Any]) -> tuple[float, float, float]:
     return float(row.get("failure_rate", 0.0)), float(outside), float(rms)
 
 
+def best_checkpoint(rows: list[dict[str, Any]]) -> int | None:
+    """Steps of the evaluation a run's ``best_model.zip`` holds (lowest :func:`selection_key`); None without rows."""
+    return int(min(rows, key=selection_key)["timesteps"]) if rows else None
+
+
 def aggregate(rows: list[dict[str, float]]) -> dict[str, float]:
     """Mean over episodes of every numeric metric, plus ``<key>_std`` and ``episodes``.
 

@@ -40,8 +40,10 @@ def test_gain_is_the_exact_discretisation_of_the_first_order_lag() -> None:
         low_pass_gain(0.0, dt)
     with pytest.raises(ValueError, match="cutoff must be a number > 0"):
         low_pass_gain(True, dt)
-    with pytest.raises(ValueError, match="dt must be > 0"):
+    with pytest.raises(ValueError, match="dt must be a number > 0"):
         low_pass_gain(5.0, -0.01)
+    with pytest.raises(ValueError, match="dt must be a number > 0"):
+        low_pass_gain(5.0, True)
 
 
 def test_sinusoid_at_the_cutoff_is_attenuated_to_the_filters_own_gain() -> None:
@@ -62,21 +64,26 @@ def test_sinusoid_at_the_cutoff_is_attenuated_to_the_filters_own_gain() -> None:
 
 
 def test_it_is_the_agents_action_filter() -> None:
-    # The same raw actions through the agent's action_filter_hz and through ForceLowPass give the same actions.
+    # The same raw actions, some beyond [-1, 1], through the agent's action_filter_hz and through ForceLowPass
+    # give the same actions; both clip before they filter.
     rng = np.random.default_rng(3)
-    raw = rng.uniform(-1, 1, size=60)
+    raw = rng.uniform(-2.5, 2.5, size=60)
     spec = MemorySpec(action_filter_hz=15.0, dt=0.01)
     agent = Agent(_Sequence(raw), memory=spec)
     lp = ForceLowPass(_Sequence(raw), 15.0, 0.01)
     obs = np.zeros((2, 4), dtype=np.float32)
     s_agent = s_lp = None
+    g = low_pass_gain(15.0, 0.01)
     for k in range(60):
-        start = np.full(2, k in (0, 30))
+        start = np.array([k == 0, k in (0, 30)])  # car 1 starts a new episode at step 30, car 0 does not
         a1, s_agent = agent.predict(obs, state=s_agent, episode_start=start)
         a2, s_lp = lp.predict(obs, state=s_lp, episode_start=start)
         np.testing.assert_allclose(a2, a1, atol=1e-6)
-    # The episode start at step 30 restarted the filter from zero force.
-    assert s_lp is not None
+        assert np.all(np.abs(a2) <= 1.0)
+        if k == 30:
+            # The restarted car's filter begins from zero force; the other's goes on from where it was.
+            assert a2[1, 0] == pytest.approx(g * np.clip(raw[30], -1, 1), abs=1e-6)
+            assert abs(a2[0, 0] - a2[1, 0]) > 1e-3
 
 
 def test_episode_start_resets_only_its_own_rows() -> None:
@@ -105,3 +112,19 @@ def test_low_pass_preview_law_has_a_smoother_force_and_keeps_the_ride() -> None:
     assert smooth.summary["rms_force_rate"] < 0.8 * raw.summary["rms_force_rate"]
     assert smooth.summary["rms_acc"] < 0.6 * passive.summary["rms_acc"]
     assert smooth.summary["peak_acc"] < raw.summary["peak_acc"]
+
+
+def test_control_fronts_scores_a_law_through_the_low_pass(benchmark_script, capsys) -> None:
+    # --force-cutoff wraps each member: the printed force rate falls, and the header says the law was filtered.
+    pytest.importorskip("osqp")
+    fronts = benchmark_script("control_fronts")
+    argv = ["--family", "mpc-preview", "--values", "30", "--weights", '{"tire": 1e6}', "--episodes", "1"]
+    argv += ["--env-kwargs", '{"filter": "road_preview", "preview_seconds": 0.5, "episode_seconds": 6.0}']
+    fronts.main(argv)
+    raw = capsys.readouterr().out.strip().splitlines()
+    fronts.main([*argv, "--force-cutoff", "15"])
+    smooth = capsys.readouterr().out.strip().splitlines()
+    assert "force low-pass 15 Hz" in smooth[0] and "low-pass" not in raw[0]
+    assert raw[1].split()[-1] == "rate"  # the last column is the force rate
+    rate_raw, rate_smooth = float(raw[-1].split()[-1]), float(smooth[-1].split()[-1])
+    assert rate_smooth < 0.8 * rate_raw

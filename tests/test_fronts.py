@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from agents.agent import TRAINED_DIR
 from baselines import CONTROLLERS, LQR
 from baselines.lqr import RideWeights
 from susp_gym import fronts
@@ -278,3 +279,30 @@ def test_heldout_names_the_checkpoint_a_trials_best_model_holds(tmp_path, benchm
     (run / "evaluations.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
     assert heldout.selected_at(run) == 25000
     assert heldout.selected_at(tmp_path / "runs" / "missing") is None
+
+
+def test_heldout_sweep_rows_record_the_selected_checkpoint(tmp_path, benchmark_script, capsys):
+    """heldout.py --sweep: each trial's row and JSON say at how many steps its best model was saved."""
+    import shutil
+
+    heldout = benchmark_script("heldout")
+    run = tmp_path / "sweep" / "runs" / "ppo-c00-s0"
+    run.mkdir(parents=True)
+    shutil.copy(TRAINED_DIR / "ppo-residual.zip", run / "best_model.zip")
+    rows = [
+        {"timesteps": 0, "failure_rate": 0.0, "outside_limits": 0, "rms_acc_completed": 0.9},
+        {"timesteps": 75000, "failure_rate": 0.0, "outside_limits": 0, "rms_acc_completed": 0.5},
+    ]
+    (run / "evaluations.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
+    row = {"rms_acc": 1.0, "peak_acc": 1.0, "max_peak_acc": 1.0, "peak_rsd": 0.1, "max_peak_rsd": 0.1}
+    row |= {"max_peak_rtf": 0.1, "rms_force_rate": 0.0, "failures": 0}
+    front = [{"label": "f a", "peak_rsd": 0.0, "rms_acc": 1.0}, {"label": "f b", "peak_rsd": 1.0, "rms_acc": 0.0}]
+    road = {"passive": {**row, "rms_acc": 2.0}, "classical": {}, "with_preview": {}, "fronts": {"f": front}}
+    ref = tmp_path / "ref.json"
+    ref.write_text(json.dumps({"episodes": 5, "preview_seconds": 0.0, "roads": dict.fromkeys(heldout.ROADS, road)}))
+    out = tmp_path / "out.json"
+    argv = ["--sweep", str(tmp_path / "sweep"), "--episodes", "5", "--reference", str(ref), "--out", str(out)]
+    assert heldout.main(argv) == 0
+    assert "| ppo-c00-s0 (best at 75k) |" in capsys.readouterr().out
+    for r in json.loads(out.read_text())["roads"].values():
+        assert r["models"]["ppo-c00-s0"]["selected_at_timesteps"] == 75000
