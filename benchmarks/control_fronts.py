@@ -20,6 +20,9 @@ for an env without its own preview; the episodes then run one by one.
 filter) in place of the filter's estimate (``TrueState``): what the estimate
 costs the law, one episode at a time. ``--force-cutoff F`` passes every law's
 force through a first-order low-pass at ``F`` Hz (:class:`baselines.ForceLowPass`).
+``--robustness N`` also runs each member in the robustness suite (N episodes,
+default ranges, the paper road and ISO C), with the env options of
+``--env-kwargs`` other than the road added to its own env.
 """
 
 from __future__ import annotations
@@ -151,7 +154,16 @@ def main(argv: list[str] | None = None) -> None:
         default=None,
         help="pass every law's force through a first-order low-pass at this cut-off, Hz (baselines.ForceLowPass)",
     )
+    parser.add_argument(
+        "--robustness",
+        type=int,
+        default=0,
+        metavar="N",
+        help="also run each member in the robustness suite over N episodes, beside passive and dlqr (0: no)",
+    )
     args = parser.parse_args(argv)
+    if args.robustness < 0:
+        parser.error(f"--robustness must be >= 0 episodes, got {args.robustness}")
     env_kwargs = json.loads(args.env_kwargs)
     weights = json.loads(args.weights)
     for key in ("road", "speed"):
@@ -184,6 +196,24 @@ def main(argv: list[str] | None = None) -> None:
                 name, factory, env_kwargs=env_kwargs, episodes=args.episodes, seed=args.seed, batch_size=batch_size
             )
             print(row(f"{name} {value:g}", result), flush=True)
+            if args.robustness:
+                suite_of(f"{name} {value:g}", factory, env_kwargs, args.robustness, batch_size)
+
+
+def suite_of(
+    label: str, factory: Callable[[Any], Any], env_kwargs: dict[str, Any], episodes: int, batch_size: int | None
+) -> None:
+    """The robustness suite (default ranges and roads) for one member beside passive and the default dlqr.
+
+    The member drives the env of ``env_kwargs`` less its road (the suite's roads are the paper road
+    and ISO C); passive and dlqr drive the suite's own env, as in ``evaluate.py --suite robustness``.
+    """
+    from susp_gym.robustness import format_table, run_suite
+
+    own = {k: v for k, v in env_kwargs.items() if k not in ("road", "speed", "road_options")}
+    policies = {"passive": Passive.from_env, "dlqr": CONTROLLERS["dlqr"].from_env, label: factory}
+    result = run_suite(policies, episodes=episodes, policy_env_kwargs={label: own}, batch_size=batch_size)
+    print(format_table(result), flush=True)
 
 
 if __name__ == "__main__":

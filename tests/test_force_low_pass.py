@@ -128,3 +128,15 @@ def test_control_fronts_scores_a_law_through_the_low_pass(benchmark_script, caps
     assert raw[1].split()[-1] == "rate"  # the last column is the force rate
     rate_raw, rate_smooth = float(raw[-1].split()[-1]), float(smooth[-1].split()[-1])
     assert rate_smooth < 0.8 * rate_raw
+
+
+def test_control_fronts_robustness_runs_the_member_in_the_suite(benchmark_script, capsys) -> None:
+    # dlqr's member at its default weight is the default dlqr: its suite row must equal the dlqr row.
+    fronts = benchmark_script("control_fronts")
+    fronts.main(["--family", "dlqr", "--values", "50", "--episodes", "1", "--robustness", "2"])
+    out = capsys.readouterr().out
+    assert "robustness: 2 episodes" in out
+    rows = [line.split() for line in out.splitlines() if line.startswith(("dlqr ", "dlqr  "))]
+    default = next(r for r in rows if r[0] == "dlqr" and not r[1].replace(".", "").isdigit())
+    member = next(r for r in rows if r[:2] == ["dlqr", "50"] and "±" in r[2])
+    assert member[2:] == default[1:]
