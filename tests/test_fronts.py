@@ -193,16 +193,22 @@ def test_front_needs_a_road_known_in_advance(tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
-def test_heldout_scores_against_the_reference_rows_it_is_given(tmp_path, benchmark_script, capsys):
-    """benchmarks/heldout.py --reference: the model is scored, the passive and front rows are the file's."""
-    heldout = benchmark_script("heldout")
+def _made_up_reference(tmp_path, roads):
+    """A heldout.py --reference file, its front and its road: passive RMS 2.0 and a front of RMS 1 - peak RSD."""
     row = {"rms_acc": 1.0, "peak_acc": 1.0, "max_peak_acc": 1.0, "peak_rsd": 0.1, "max_peak_rsd": 0.1}
     row |= {"max_peak_rtf": 0.1, "rms_force_rate": 0.0, "failures": 0}
     # A made-up front: RMS 1.0 at peak RSD 0 falling to 0.0 at 1, so the model's front RMS is 1 - its peak RSD.
     front = [{"label": "f a", "peak_rsd": 0.0, "rms_acc": 1.0}, {"label": "f b", "peak_rsd": 1.0, "rms_acc": 0.0}]
     road = {"passive": {**row, "rms_acc": 2.0}, "classical": {}, "with_preview": {}, "fronts": {"f": front}}
     ref = tmp_path / "ref.json"
-    ref.write_text(json.dumps({"episodes": 5, "preview_seconds": 0.0, "roads": dict.fromkeys(heldout.ROADS, road)}))
+    ref.write_text(json.dumps({"episodes": 5, "preview_seconds": 0.0, "roads": dict.fromkeys(roads, road)}))
+    return ref, front, road
+
+
+def test_heldout_scores_against_the_reference_rows_it_is_given(tmp_path, benchmark_script, capsys):
+    """benchmarks/heldout.py --reference: the model is scored, the passive and front rows are the file's."""
+    heldout = benchmark_script("heldout")
+    ref, front, road = _made_up_reference(tmp_path, heldout.ROADS)
     out = tmp_path / "out.json"
     assert heldout.main(["ppo-residual", "--episodes", "5", "--reference", str(ref), "--out", str(out)]) == 0
     for r in json.loads(out.read_text())["roads"].values():
@@ -294,12 +300,7 @@ def test_heldout_sweep_rows_record_the_selected_checkpoint(tmp_path, benchmark_s
         {"timesteps": 75000, "failure_rate": 0.0, "outside_limits": 0, "rms_acc_completed": 0.5},
     ]
     (run / "evaluations.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
-    row = {"rms_acc": 1.0, "peak_acc": 1.0, "max_peak_acc": 1.0, "peak_rsd": 0.1, "max_peak_rsd": 0.1}
-    row |= {"max_peak_rtf": 0.1, "rms_force_rate": 0.0, "failures": 0}
-    front = [{"label": "f a", "peak_rsd": 0.0, "rms_acc": 1.0}, {"label": "f b", "peak_rsd": 1.0, "rms_acc": 0.0}]
-    road = {"passive": {**row, "rms_acc": 2.0}, "classical": {}, "with_preview": {}, "fronts": {"f": front}}
-    ref = tmp_path / "ref.json"
-    ref.write_text(json.dumps({"episodes": 5, "preview_seconds": 0.0, "roads": dict.fromkeys(heldout.ROADS, road)}))
+    ref, _, _ = _made_up_reference(tmp_path, heldout.ROADS)
     out = tmp_path / "out.json"
     argv = ["--sweep", str(tmp_path / "sweep"), "--episodes", "5", "--reference", str(ref), "--out", str(out)]
     assert heldout.main(argv) == 0
