@@ -395,6 +395,7 @@ class AgentMemory:
         self.base = base
         self.history = np.zeros((n, spec.history, n_features), dtype=np.float32)  # oldest first
         self.action = np.zeros((n, 1), dtype=np.float32)  # the last applied action
+        self.gain = spec.filter_gain  # once: apply runs every step
         self.base_state = None if base is None or base.state_size == 0 else base.initial_state(n)
 
     @property
@@ -451,6 +452,6 @@ class AgentMemory:
             applied = raw
         else:
             prev = self.action.astype(np.float64)
-            applied = (prev + self.spec.filter_gain * (raw - prev)).astype(np.float32)
+            applied = (prev + self.gain * (raw - prev)).astype(np.float32)
         self.action = applied.copy()
         return applied

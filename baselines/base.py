@@ -197,7 +197,6 @@ class ForceLowPass:
         self.policy = policy
         self.cutoff_hz = float(cutoff_hz)
         self.gain = low_pass_gain(cutoff_hz, dt)
-        self.name = f"{getattr(policy, 'name', type(policy).__name__)} lp{self.cutoff_hz:g}"
 
     def predict(
         self,

@@ -199,12 +199,10 @@ def read_reference(
 
 def selected_at(run: Path) -> int | None:
     """Steps of the checkpoint a trial's ``best_model.zip`` holds (train.py's rule, ``selection_key``); None unknown."""
+    from susp_gym.cli.train import read_evaluations
     from susp_gym.metrics import best_checkpoint
 
-    log = run / "evaluations.jsonl"
-    if not log.is_file():
-        return None
-    return best_checkpoint([json.loads(line) for line in log.read_text().splitlines() if line.strip()])
+    return best_checkpoint(read_evaluations(run / "evaluations.jsonl"))
 
 
 def models_of(args: argparse.Namespace) -> tuple[dict[str, str], list[str]]:
