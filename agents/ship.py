@@ -109,6 +109,7 @@ def ship(
         "torch_threads": record.get("torch_threads"),
         "env_kwargs": record["env_kwargs"],
         "eval_env_kwargs": record.get("eval_env_kwargs"),
+        "select_by": record.get("select_by", "rms_acc"),  # absent: a run from before --select-by
         "hyperparams": record["hyperparams"],
         "versions": record.get("versions"),
         "evaluation": evaluation,

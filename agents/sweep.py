@@ -159,6 +159,8 @@ def train_argv(trial: dict[str, Any], settings: dict[str, Any], run_dir: Path) -
         argv += ["--eval-env-kwargs", json.dumps(settings["eval_env_kwargs"])]
     if settings.get("keep_evaluated"):
         argv.append("--keep-evaluated")
+    if settings.get("select_by", "rms_acc") != "rms_acc":  # absent (older sweeps): train.py's default
+        argv += ["--select-by", settings["select_by"]]
     for key, value in trial["hyperparams"].items():
         argv += ["-p", f"{key}={json.dumps(value)}"]
     return argv
@@ -489,6 +491,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--total-timesteps", type=int, default=100_000, help="env steps per trial (default 100000)")
     p.add_argument("--eval-freq", type=int, default=10_000, help="train.py's evaluation interval (default 10000)")
     p.add_argument("--eval-episodes", type=int, default=5, help="train.py's selection episodes (default 5)")
+    p.add_argument(
+        "--select-by", default="rms_acc", help="train.py --select-by: rms_acc (default) or rms_ratio (to passive)"
+    )
     p.add_argument("--score-episodes", type=int, default=10, help="held-out episodes per selected model (default 10)")
     p.add_argument("--checkpoint-freq", type=int, default=None, help="steps between checkpoints (default eval-freq)")
     p.add_argument("--torch-threads", type=int, default=1, help="torch threads per trial (default 1)")
@@ -545,6 +550,7 @@ def plan(args: argparse.Namespace) -> tuple[Path, dict[str, Any]]:
         "cpus_per_trial": args.cpus_per_trial or args.torch_threads,
         "eval_env_kwargs": eval_env_kwargs,
         "keep_evaluated": args.keep_evaluated,
+        "select_by": args.select_by,
     }
     validate(trials, settings)
     out = args.out or Path("sweeps") / datetime.now(timezone.utc).strftime("%Y%m%d-%H%M%S")

@@ -12,7 +12,9 @@ scoring seed) and gets train.py's selection figures
 (:func:`susp_gym.metrics.selection_row`, :func:`susp_gym.metrics.selection_key`),
 plus ``rms_acc_common``: the mean rms_acc over the episodes that *every* model
 completed, which compares like with like even where the models end different
-episodes early. Given ``benchmarks/heldout.py --out`` files, one per
+episodes early, and ``rms_ratio``: the mean per-episode ratio to the passive car's
+rms_acc on the same episode (``train.py --select-by rms_ratio``'s third term;
+``--select-by rms_ratio`` ranks the key by it). Given ``benchmarks/heldout.py --out`` files, one per
 ``--sweep`` in the same order, it prints the Spearman rank correlation between
 each selection figure and each held-out road's ``vs_front``: a selection set
 that ranks models as the held-out roads do gives a clearly positive one. The
@@ -34,22 +36,37 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from susp_gym.validation import parse_json_object
 
-FIGURES = ("failure_rate", "outside_limits", "rms_acc_completed", "rms_acc_common")
+FIGURES = ("failure_rate", "outside_limits", "rms_acc_completed", "rms_acc_common", "rms_ratio")
 
 
-def selection_episodes(path: str, env_kwargs: dict[str, Any], seeds: range) -> list[dict[str, Any]]:
-    """One model's ``episode_metrics`` rows on the selection seeds, run as train.py's selection runs them."""
+def selection_episodes(path: str | None, env_kwargs: dict[str, Any], seeds: range) -> list[dict[str, Any]]:
+    """One model's ``episode_metrics`` rows on the selection seeds, run as train.py's selection runs them.
+
+    ``path`` None: the passive car's, the reference of ``rms_ratio``.
+    """
     from agents import load_agent
+    from baselines import Passive
     from susp_gym.evaluation import run_episodes
     from susp_gym.metrics import episode_metrics
 
-    agent = load_agent(path)
-    return [episode_metrics(t) for t in run_episodes(agent.with_env, seeds, env_kwargs)]
+    make = Passive.from_env if path is None else load_agent(path).with_env
+    return [episode_metrics(t) for t in run_episodes(make, seeds, env_kwargs)]
 
 
-def figures(episodes: dict[str, list[dict[str, Any]]]) -> dict[str, dict[str, Any]]:
-    """Each model's selection figures and key, and its mean rms_acc over the episodes every model completed."""
+def figures(
+    episodes: dict[str, list[dict[str, Any]]],
+    reference: list[dict[str, Any]] | None = None,
+    select_by: str = "rms_acc",
+) -> dict[str, dict[str, Any]]:
+    """Each model's selection figures and key, and its mean rms_acc over the episodes every model completed.
+
+    With ``reference`` (passive's rows on the same episodes) also ``rms_ratio``, which is the key's third
+    term if ``select_by`` is ``"rms_ratio"``.
+    """
     from susp_gym.metrics import selection_key, selection_row
+
+    if select_by == "rms_ratio" and reference is None:
+        raise ValueError("select_by='rms_ratio' needs the passive car's rows as reference")
 
     n = {len(rows) for rows in episodes.values()}
     if len(n) != 1:
@@ -58,9 +75,12 @@ def figures(episodes: dict[str, list[dict[str, Any]]]) -> dict[str, dict[str, An
     out = {}
     for label, rows in episodes.items():
         row = selection_row(rows)
+        by_ratio = selection_row(rows, reference) if reference is not None else None
+        if by_ratio is not None:
+            row["rms_ratio"] = by_ratio["rms_ratio_completed"]
         row["rms_acc_common"] = float(np.mean([rows[i]["rms_acc"] for i in common])) if common else math.inf
         row["common_episodes"] = len(common)
-        row["key"] = list(selection_key(row))
+        row["key"] = list(selection_key(by_ratio if select_by == "rms_ratio" and by_ratio else row))
         out[label] = row
     return out
 
@@ -79,6 +99,8 @@ def rank_correlations(rows: dict[str, dict[str, Any]], heldout: dict[str, dict[s
     for road in next(iter(heldout.values()), {}):
         target = [heldout[label][road] for label in labels]
         for fig in FIGURES:
+            if any(fig not in rows[label] for label in labels):
+                continue
             x = [rows[label][fig] for label in labels]
             if len(labels) < 3 or len(set(x)) < 2:
                 out[f"{fig} / {road}"] = None  # a constant figure ranks nothing
@@ -119,6 +141,12 @@ def main(argv: list[str] | None = None) -> int:
         default="key",
         help="table order: train.py's selection key (default), or the share that ended early, then rms_acc common",
     )
+    parser.add_argument(
+        "--select-by",
+        choices=("rms_acc", "rms_ratio"),
+        default="rms_acc",
+        help="the key's third term, as train.py --select-by (default rms_acc)",
+    )
     parser.add_argument("--out", type=Path, default=None, help="write the figures as JSON here")
     args = parser.parse_args(argv)
     try:
@@ -150,24 +178,32 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("give models, or --sweep")
     seeds = range(args.seed, args.seed + args.episodes)
     episodes = {label: selection_episodes(path, env_kwargs, seeds) for label, path in models.items()}
-    rows = figures(episodes)
+    rows = figures(episodes, selection_episodes(None, env_kwargs, seeds), args.select_by)
     print(
         f"selection seeds {args.seed}-{args.seed + args.episodes - 1}, {next(iter(rows.values()))['common_episodes']}"
         " completed by every model\n"
     )
-    print("| model | ended early | outside limits | rms_acc completed | rms_acc common | held-out vs front |")
-    print("|---|---|---|---|---|---|")
+    print(
+        "| model | ended early | outside limits | rms_acc completed | rms_acc common | ratio to passive "
+        "| held-out vs front |"
+    )
+    print("|---|---|---|---|---|---|---|")
     for label, r in sorted(rows.items(), key=lambda kv: rank_key(kv[1], args.rank)):
         h = ", ".join(f"{road} {v:.3f}" for road, v in heldout.get(label, {}).items())
         print(
             f"| {label} | {r['failure_rate']:.0%} | {r['outside_limits']} | {r['rms_acc_completed']:.4f} "
-            f"| {r['rms_acc_common']:.4f} | {h} |"
+            f"| {r['rms_acc_common']:.4f} | {r['rms_ratio']:.4f} | {h} |"
         )
     corr = rank_correlations(rows, heldout) if heldout else {}
     for name, c in corr.items():
         print(f"{name}: " + ("constant, no rank" if c is None else f"rho {c['rho']:+.2f} (p {c['p']:.3f})"))
     if args.out is not None:
-        out = {"env_kwargs": env_kwargs, "seeds": [seeds.start, seeds.stop - 1], "models": rows}
+        out = {
+            "env_kwargs": env_kwargs,
+            "seeds": [seeds.start, seeds.stop - 1],
+            "select_by": args.select_by,
+            "models": rows,
+        }
         args.out.write_text(json.dumps({**out, "heldout": heldout, "spearman": corr}, indent=2))
         print(f"wrote {args.out}")
     return 0

@@ -204,35 +204,60 @@ def tire_lifted(rows: Sequence[dict[str, float]]) -> int:
     return sum(r["peak_rtf"] >= 1.0 for r in rows)
 
 
-def selection_row(rows: Sequence[dict[str, float]]) -> dict[str, Any]:
+SELECT_BY = ("rms_acc", "rms_ratio")  # train.py --select-by: the selection key's third term (selection_key)
+
+
+def selection_row(
+    rows: Sequence[dict[str, float]], reference: Sequence[dict[str, float]] | None = None
+) -> dict[str, Any]:
     """The selection figures of one model's selection episodes (``episode_metrics`` rows), as train.py logs them.
 
     ``failure_rate`` (the share that ended early, as :func:`aggregate` gives it), ``within_limits`` (all of
     them within), ``outside_limits`` (how many not) and ``rms_acc_completed``, the mean rms_acc over the
     episodes that ran to the end (infinity if none did): a failed episode's figures include the step it
-    diverged in. They are what :func:`selection_key` reads.
+    diverged in. Given ``reference``, the passive car's rows on the same episodes, also ``rms_ratio_completed``:
+    the mean over the episodes both completed of rms_acc / passive's rms_acc, the robustness suite's
+    statistic (infinity if there are none), and ``ratio_episodes``, how many that is. They are what
+    :func:`selection_key` reads.
     """
     completed = [r["rms_acc"] for r in rows if not r["failed"]]
-    return {
+    out: dict[str, Any] = {
         "failure_rate": float(np.mean([bool(r["failed"]) for r in rows])),
         "within_limits": within_limits(rows),
         "outside_limits": sum(not within_limits([r]) for r in rows),
         "rms_acc_completed": float(np.mean(completed)) if completed else math.inf,
     }
+    if reference is not None:
+        if len(reference) != len(rows):
+            raise ValueError(f"reference needs one row per selection episode: {len(reference)} for {len(rows)}")
+        ratios = [
+            r["rms_acc"] / p["rms_acc"]
+            for r, p in zip(rows, reference, strict=True)
+            if not r["failed"] and not p["failed"] and p["rms_acc"] > 0
+        ]
+        out["rms_ratio_completed"] = float(np.mean(ratios)) if ratios else math.inf
+        out["ratio_episodes"] = len(ratios)
+    return out
 
 
 def selection_key(row: dict[str, Any]) -> tuple[float, float, float]:
     """What train.py's best model minimises, in order: the share of selection episodes that ended early, the
-    episodes outside the limits, and the mean rms_acc over the episodes that ran to the end.
+    episodes outside the limits, and the mean rms_acc over the episodes that ran to the end, or, in a run
+    with ``--select-by rms_ratio`` (rows holding ``rms_ratio_completed``), the mean ratio to passive.
 
     Ending early comes first: it is the worst outcome, and a mean over completed episodes compares like with
     like only between models that completed as many (a model that saves a rough episode from ending early
-    adds it to its mean). ``row`` is a line of a run's ``evaluations.jsonl``. Rows from before
-    ``outside_limits`` was recorded count 0 if all were within the limits, else infinity.
+    adds it to its mean). The mean rms_acc weighs the selection roads by their roughness (a rough draw's RMS
+    is many times a smooth one's), the mean ratio weighs each alike. ``row`` is a line of a run's
+    ``evaluations.jsonl``. Rows from before ``outside_limits`` was recorded count 0 if all were within the
+    limits, else infinity.
     """
     outside = row.get("outside_limits", 0 if row.get("within_limits") else math.inf)
-    rms = row["rms_acc_completed"] if "rms_acc_completed" in row else row["rms_acc"]
-    return float(row.get("failure_rate", 0.0)), float(outside), float(rms)
+    if "rms_ratio_completed" in row:
+        third = row["rms_ratio_completed"]
+    else:
+        third = row["rms_acc_completed"] if "rms_acc_completed" in row else row["rms_acc"]
+    return float(row.get("failure_rate", 0.0)), float(outside), float(third)
 
 
 def best_checkpoint(rows: list[dict[str, Any]]) -> int | None:

@@ -78,6 +78,9 @@ def test_grid_is_the_product_of_the_axes_for_each_algorithm_and_seed() -> None:
     from susp_gym.cli import train
 
     assert train.config_from_args(train.build_parser().parse_args(argv), argv).keep_evaluated
+    assert "--select-by" not in argv  # absent (older sweeps) or rms_acc: train.py's default
+    argv = sweep.train_argv(t, {**settings, "select_by": "rms_ratio"}, Path("r"))
+    assert train.config_from_args(train.build_parser().parse_args(argv), argv).select_by == "rms_ratio"
 
 
 @pytest.mark.parametrize(
@@ -93,6 +96,7 @@ def test_grid_is_the_product_of_the_axes_for_each_algorithm_and_seed() -> None:
         (["--eval-env-kwargs", "[1]"], "--eval-env-kwargs must be a JSON object"),
         (["--eval-env-kwargs", '{"nosuch": 1}'], "--eval-env-kwargs: unknown keyword argument(s) ['nosuch']"),
         (["-p", "history=0"], "history must be an integer >= 1"),
+        (["--select-by", "rms"], "--select-by must be one of ['rms_acc', 'rms_ratio'], got 'rms'"),
     ],
 )
 def test_bad_input_is_one_clear_error_before_any_trial(

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -530,6 +531,60 @@ def test_the_best_model_ends_fewest_episodes_early_then_leaves_the_limits_least_
     assert min([ends_early, completes], key=selection_key) is completes
 
 
+def test_selection_by_the_ratio_to_passive_weighs_every_selection_road_alike() -> None:
+    """--select-by rms_ratio: the mean per-episode ratio to passive over the episodes both completed."""
+    from susp_gym.metrics import selection_key, selection_row
+
+    passive = [_episode(0.1), _episode(1.0), _episode(2.0, failed=True), _episode(1.0)]
+    # Model a gains on the rough road and loses on the smooth one; b the other way round.
+    a = [_episode(0.09), _episode(0.60), _episode(1.0), _episode(0.70, failed=True)]
+    b = [_episode(0.05), _episode(0.75), _episode(1.0), _episode(0.75)]
+    ra, rb = selection_row(a, passive), selection_row(b, passive)
+    # a: only episodes 0 and 1 count (passive ended 2 early, a ended 3 early).
+    assert ra["rms_ratio_completed"] == pytest.approx((0.9 + 0.6) / 2) and ra["ratio_episodes"] == 2
+    assert rb["rms_ratio_completed"] == pytest.approx((0.5 + 0.75 + 0.75) / 3) and rb["ratio_episodes"] == 3
+    ra["failure_rate"] = rb["failure_rate"] = 0.0  # as many ended early: the third term decides
+    assert rb["rms_acc_completed"] > ra["rms_acc_completed"]  # the mean RMS prefers a (its rough-road gain) ...
+    assert selection_key(rb) < selection_key(ra)  # ... the mean ratio b (half the smooth road's RMS)
+    assert selection_key(ra)[2] == ra["rms_ratio_completed"]
+    assert "rms_ratio_completed" not in selection_row(a)  # without a reference: the default key, as before
+    assert selection_row([_episode(1.0, failed=True)], [_episode(1.0)])["rms_ratio_completed"] == math.inf
+    with pytest.raises(ValueError, match="one row per selection episode: 1 for 2"):
+        selection_row(a[:2], passive[:1])
+
+
+def test_select_by_rms_ratio_logs_the_ratio_to_passive_the_best_model_minimises(
+    tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    from baselines import DLQR, Passive
+    from susp_gym.cli import train
+    from susp_gym.evaluation import evaluate
+
+    run = tmp_path / "run"
+    env_kwargs = {"episode_seconds": 0.5, "road": "iso8608-C"}
+    args = ["--algo", "ppo", "--total-timesteps", "128", "--out", str(run), "--no-progress", "--eval-freq", "128"]
+    args += ["--eval-episodes", "2", *SHORT["ppo"], "-p", "residual=dlqr", "--select-by", "rms_ratio"]
+    args += ["--env-kwargs", json.dumps(env_kwargs)]
+    proc = main_in_process(args, capsys)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "ratio to passive" in proc.stdout
+    assert json.loads((run / "config.json").read_text())["select_by"] == "rms_ratio"
+    rows = [json.loads(line) for line in (run / "evaluations.jsonl").read_text().splitlines()]
+    # Step 0 is the base law: its ratio is dlqr's over passive's on the two selection seeds, run independently.
+    per_seed = []
+    for seed in (1000, 1001):
+        law, ref = (
+            evaluate(n, m, env_kwargs, episodes=1, seed=seed)
+            for n, m in (("d", DLQR.from_env), ("p", Passive.from_env))
+        )
+        per_seed.append(law.summary["rms_acc"] / ref.summary["rms_acc"])
+    assert rows[0]["rms_ratio_completed"] == pytest.approx(np.mean(per_seed), rel=1e-9)
+    assert per_seed[0] != pytest.approx(per_seed[1], rel=1e-3)  # two roads: a mean of ratios, not one ratio
+    assert rows[0]["ratio_episodes"] == 2
+    with pytest.raises(ValueError, match=r"--select-by must be one of \['rms_acc', 'rms_ratio'\], got 'ratio'"):
+        train.config_from_args(train.build_parser().parse_args(["--select-by", "ratio"]), [])
+
+
 def _episode(rms: float, failed: bool = False, peak_rtf: float = 0.5) -> dict[str, float]:
     return {"rms_acc": rms, "failed": failed, "peak_rsd": 0.2, "peak_rtf": peak_rtf}
 
@@ -558,6 +613,13 @@ def test_selection_check_compares_models_on_the_episodes_all_of_them_completed(b
     assert check.rank_key(rows["b"], "key") == tuple(selection_key(rows["b"]))
     with pytest.raises(ValueError, match="same selection episodes"):
         check.figures({"a": episodes["a"], "b": episodes["b"][:2]})
+    passive = [_episode(2.0), _episode(2.0), _episode(4.0)]
+    by_ratio = check.figures(episodes, passive, "rms_ratio")
+    assert by_ratio["a"]["rms_ratio"] == pytest.approx((0.5 + 0.5) / 2)  # a ended episode 1 early
+    assert by_ratio["c"]["key"] == [0.0, 1.0, pytest.approx((1 + 1 + 0.5) / 3)]
+    assert check.figures(episodes, passive)["c"]["key"] == rows["c"]["key"]  # the figure, not the key
+    with pytest.raises(ValueError, match="needs the passive car's rows"):
+        check.figures(episodes, None, "rms_ratio")
     out = tmp_path / "sel.json"
     argv = ["ppo-residual", "sac-residual", "--episodes", "2", "--env-kwargs", '{"road": "mix"}', "--out", str(out)]
     assert check.main(argv) == 0
@@ -643,4 +705,5 @@ def test_a_road_free_agent_records_its_filter_and_ships_only_onto_its_own_observ
     assert agents.ship.main(ship_args) == 0
     record = json.loads((trained / "free.json").read_text())
     assert record["evaluation"]["env_kwargs"] == {"filter": "road_free", "episode_seconds": 1}
+    assert record["select_by"] == "rms_acc"  # train.py's default, as the run's config.json says
     assert load_agent(trained / "free.zip").memory.filter == "road_free"

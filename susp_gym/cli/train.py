@@ -83,6 +83,7 @@ class TrainConfig:
     hyperparams: dict[str, Any] = field(default_factory=dict)  # merged: defaults, file, -p overrides
     eval_freq: int = 10_000  # env steps between evaluations
     eval_episodes: int = 5
+    select_by: str = "rms_acc"  # the selection key's third term (susp_gym.metrics.SELECT_BY)
     torch_threads: int = 1
     checkpoint_freq: int = 0  # env steps between extra checkpoints (0: at the evaluations, the end and Ctrl-C only)
     keep_evaluated: bool = False  # keep the model of every evaluation in RUN_DIR/evaluated/
@@ -118,6 +119,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-p", "--param", action="append", default=[], metavar="KEY=VALUE", help="override one default")
     p.add_argument("--eval-freq", type=int, default=10_000, help="env steps between evaluations (0: none)")
     p.add_argument("--eval-episodes", type=int, default=5, help="held-out noise seeds per evaluation")
+    p.add_argument(
+        "--select-by",
+        default="rms_acc",
+        help="the best model's last criterion: rms_acc (mean over the selection episodes, the default) or "
+        "rms_ratio (mean per-episode ratio to passive on the same episode, the robustness suite's statistic)",
+    )
     p.add_argument("--torch-threads", type=int, default=1, help="torch threads (1: the machine is shared)")
     p.add_argument(
         "--checkpoint-freq", type=int, default=0, help="env steps between checkpoints besides the evaluations (0: none)"
@@ -184,6 +191,7 @@ def config_from_args(args: argparse.Namespace, argv: list[str]) -> TrainConfig:
     if args.eval_episodes > TRAIN_SEED_BASE - EVAL_SEED_BASE:
         raise ValueError(f"--eval-episodes must be at most {TRAIN_SEED_BASE - EVAL_SEED_BASE} (seeds would overlap)")
     check_device(args.device)
+    check_select_by(args.select_by)
     return TrainConfig(
         algo=args.algo,
         total_timesteps=total,
@@ -195,11 +203,20 @@ def config_from_args(args: argparse.Namespace, argv: list[str]) -> TrainConfig:
         hyperparams=hp,
         eval_freq=args.eval_freq,
         eval_episodes=args.eval_episodes,
+        select_by=args.select_by,
         torch_threads=args.torch_threads,
         checkpoint_freq=args.checkpoint_freq,
         keep_evaluated=args.keep_evaluated,
         command=" ".join(["python", "train.py", *argv]),
     )
+
+
+def check_select_by(select_by: str) -> None:
+    """``--select-by`` names a selection criterion of :data:`susp_gym.metrics.SELECT_BY`."""
+    from susp_gym.metrics import SELECT_BY
+
+    if select_by not in SELECT_BY:
+        raise ValueError(f"--select-by must be one of {list(SELECT_BY)}, got {select_by!r}")
 
 
 def check_residual(hp: dict[str, Any]) -> None:
@@ -320,7 +337,8 @@ def make_callbacks(cfg: TrainConfig, run_dir: Path, progress: bool) -> list[Any]
         The best model is the one with the fewest episodes that ended early, then
         the fewest outside the limits (ended early, or |RSD| >= 1, or |RTF| >= 1:
         the benchmark's criterion), then the lowest mean RMS body acceleration over
-        the episodes that ran to the end (:func:`susp_gym.metrics.selection_key`),
+        the episodes that ran to the end, or with ``--select-by rms_ratio`` the lowest
+        mean ratio to passive's on the same episode (:func:`susp_gym.metrics.selection_key`),
         on seeds the benchmark never uses, on the env of ``--eval-env-kwargs`` (by
         default the training env). On roads where every
         model leaves the limits sometimes (the passive car lifts the tire on the
@@ -334,6 +352,7 @@ def make_callbacks(cfg: TrainConfig, run_dir: Path, progress: bool) -> list[Any]
             self.last_eval = 0
             self.best = (math.inf, math.inf, math.inf)  # the best model's selection_key
             self.log_path = run_dir / "evaluations.jsonl"
+            self.reference: list[dict[str, Any]] | None = None  # passive on the selection episodes (rms_ratio)
 
         def _on_training_start(self) -> None:
             self.last_eval = (self.num_timesteps // cfg.eval_freq) * cfg.eval_freq if cfg.eval_freq else 0
@@ -365,11 +384,20 @@ def make_callbacks(cfg: TrainConfig, run_dir: Path, progress: bool) -> list[Any]
                 episode_metrics(t)
                 for t in run_episodes(agent.with_env, seeds, selection_env_kwargs(cfg), env_id=ENV_ID)
             ]
+            if cfg.select_by == "rms_ratio" and self.reference is None:  # passive is deterministic: run it once
+                from baselines import Passive
+
+                self.reference = [
+                    episode_metrics(t)
+                    for t in run_episodes(Passive.from_env, seeds, selection_env_kwargs(cfg), env_id=ENV_ID)
+                ]
             s = aggregate(rows)
             keys = (*EVAL_KEYS, "max_peak_rsd", "max_peak_rtf")
             for k in keys:
                 self.logger.record(f"eval/{k}", s[k])
-            row = {"timesteps": self.num_timesteps, **{k: s[k] for k in keys}, **selection_row(rows)}
+            row = {"timesteps": self.num_timesteps, **{k: s[k] for k in keys}, **selection_row(rows, self.reference)}
+            if "rms_ratio_completed" in row:
+                self.logger.record("eval/rms_ratio", row["rms_ratio_completed"])
             rows = [r for r in read_evaluations(self.log_path) if r["timesteps"] < self.num_timesteps]
             atomic_write_text(self.log_path, "".join(json.dumps(r) + "\n" for r in [*rows, row]))
             best = selection_key(row) < self.best
@@ -384,7 +412,8 @@ def make_callbacks(cfg: TrainConfig, run_dir: Path, progress: bool) -> list[Any]
             print(
                 f"eval @ {self.num_timesteps}: rms_acc {s['rms_acc']:.4f} peak_acc {s['peak_acc']:.3f} "
                 f"peak_rsd {s['peak_rsd']:.3f} peak_rtf {s['peak_rtf']:.3f} failures {s['failure_rate']:.0%}"
-                f"{'  (best)' if best else ''}",
+                + (f" ratio to passive {row['rms_ratio_completed']:.4f}" if "rms_ratio_completed" in row else "")
+                + ("  (best)" if best else ""),
                 flush=True,
             )
             return row
