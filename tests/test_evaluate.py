@@ -37,7 +37,7 @@ def test_policy_all_out_dir_writes_every_file(tmp_path, capsys):
     # 'all' is every policy: those whose observation needs a road preview drive the same env with one added.
     expected = evaluate.policy_names()
     seers = {n for n in expected if getattr(CONTROLLERS.get(n), "requires_preview", False)} | {"ppo-preview"}
-    assert {"ppo-preview-tire", "sac-preview-tire"} <= set(expected)
+    assert {"ppo-preview-tire", "sac-preview-tire", "ppo-preview-smooth", "sac-preview-smooth"} <= set(expected)
     assert seers <= set(expected) and "mpc-preview" in seers
     for name in expected:
         if name in CONTROLLERS:
@@ -45,7 +45,10 @@ def test_policy_all_out_dir_writes_every_file(tmp_path, capsys):
     assert "paper pismc" in printed and "paper lqr" in printed and "paper passive" in printed
     assert 'mpc-preview, ppo-preview: on the same road, car and noise seeds with {"preview_seconds": 0.5}' in printed
     assert 'ppo-preview-tire, sac-preview-tire: on the same road, car and noise seeds with {"filter"' in printed
-    assert 'ppo-preview-smooth: on the same road, car and noise seeds with {"filter": "road_preview"' in printed
+    assert (
+        'ppo-preview-smooth, sac-preview-smooth: on the same road, car and noise seeds with {"filter": "road_preview"'
+        in printed
+    )
 
     rows = json.loads((out / "metrics.json").read_text())
     assert [r["policy"] for r in rows] == expected  # controllers, then shipped agents
@@ -53,7 +56,7 @@ def test_policy_all_out_dir_writes_every_file(tmp_path, capsys):
         added = {"preview_seconds": 0.5} if row["policy"] in seers else {}
         if row["policy"].endswith("-preview-tire"):  # the shipped agents trained on the road-free filter
             added = {"preview_seconds": 0.5, "filter": "road_free"}
-        if row["policy"] == "ppo-preview-smooth":  # trained on the road-preview filter
+        if row["policy"].endswith("-preview-smooth"):  # the shipped agents trained on the road-preview filter
             added = {"preview_seconds": 0.5, "filter": "road_preview"}
         assert row["env_kwargs"] == {"episode_seconds": 2.0, **added}, row["policy"]
     for row in rows:
@@ -209,7 +212,7 @@ def test_all_leaves_out_what_needs_a_missing_package_and_a_named_one_says_what_t
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "osqp" else real(name, *a))
     names = evaluate.parse_policies("all", {})
     # mpc's QP, and the agents whose base law is an MPC, need osqp; the dlqr-based agents do not.
-    assert not {"mpc", "mpc-preview", "ppo-preview-tire", "sac-preview-tire"} & set(names)
+    assert not {"mpc", "mpc-preview", "ppo-preview-tire", "sac-preview-tire", "sac-preview-smooth"} & set(names)
     assert {"dlqr", "ppo-preview", "ppo-residual"} <= set(names)
     assert "note: skipping ppo-preview-tire: needs osqp" in capsys.readouterr().err
     with pytest.raises(SystemExit):
