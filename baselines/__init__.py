@@ -7,13 +7,14 @@ env with ``Controller.from_env(env)`` (nominal model, control period, force limi
 from baselines.base import Controller, ForceLowPass
 from baselines.dlqr import DLQR
 from baselines.lqr import LQR, SDRELQR
-from baselines.mpc import MPC, MPCPreview
+from baselines.mpc import MPC, MPCPreview, MPCPreviewSmooth
 from baselines.passive import Passive
 from baselines.pismc import PISMC, PaperPISMC
 from baselines.skyhook import Skyhook
 
 CONTROLLERS: dict[str, type[Controller]] = {
-    cls.name: cls for cls in (Passive, Skyhook, LQR, SDRELQR, PaperPISMC, PISMC, DLQR, MPC, MPCPreview)
+    cls.name: cls
+    for cls in (Passive, Skyhook, LQR, SDRELQR, PaperPISMC, PISMC, DLQR, MPC, MPCPreview, MPCPreviewSmooth)
 }
 
 __all__ = [
@@ -26,6 +27,7 @@ __all__ = [
     "Controller",
     "ForceLowPass",
     "MPCPreview",
+    "MPCPreviewSmooth",
     "PaperPISMC",
     "Passive",
     "Skyhook",

@@ -44,18 +44,23 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
 
-from baselines.base import Controller
+from baselines.base import Controller, low_pass_gain
 from baselines.dlqr import DEFAULT_WEIGHTS, DLQR, SampledRideWeights
 from susp_gym.params import QuarterCarParams
 
 DEFAULT_HORIZON = 0.3  # s: 30 periods at 100 Hz; the Riccati terminal cost carries the cost beyond it, and a
 # longer horizon costs time (docs/PERFORMANCE.md)
 DEFAULT_PREVIEW_HORIZON = 0.5  # s: MPCPreview looks as far ahead as a 0.5 s preview reaches
+# MPCPreviewSmooth (docs/CONTROL.md): the largest q1 of the grid that keeps the ISO C tire down on every road seed
+# with q3 = 1e6, and a cut-off above the wheel hop (about 11 Hz for Table 1's car) that removes the force's chatter.
+SMOOTH_WEIGHTS = SampledRideWeights(acc=30.0, tire=1e6)
+SMOOTH_CUTOFF_HZ = 15.0
 DEFAULT_RSD_LIMIT = 0.9  # a margin below the travel limit (|RSD| = 1 ends the episode)
 DEFAULT_RTF_LIMIT = 0.95  # below lift-off (|RTF| = 1: the tire unloads fully)
 DEFAULT_SLACK_WEIGHTS = (1e3, 1e4)  # (rho_1, rho_2) per unit of normalised violation, in the scaled QP cost
@@ -389,3 +394,51 @@ class MPCPreview(MPC):
         kwargs.setdefault("horizon", DEFAULT_PREVIEW_HORIZON)
         kwargs.setdefault("weights", DEFAULT_PREVIEW_WEIGHTS)
         super().__init__(params, dt, max_force, preview=True, **kwargs)
+
+
+class MPCPreviewSmooth(MPCPreview):
+    """The tire-aware :class:`MPCPreview` on the road-preview filter, its force through a first-order low-pass.
+
+    The law that the ``*-preview-smooth`` agents correct (docs/CONTROL.md, *A low-pass on
+    the force*): acceleration weight 30 and tire weight 1e6 by default, the estimate of
+    ``filter="road_preview"`` (evaluate.py adds it, with a 0.5 s preview, to an env
+    without them), and each action ``u_k`` clipped to [-1, 1] and filtered,
+    ``a_k = a_{k-1} + g (u_k - a_{k-1})`` with ``g`` of
+    :func:`baselines.base.low_pass_gain` and ``a = 0`` at each episode start: the
+    actions of ``ForceLowPass(MPCPreview(...), cutoff_hz, dt)``. The MPC does not
+    model the filter. The last column of the ``state`` is ``a``.
+
+    Args:
+        params, dt, max_force, **kwargs: See :class:`MPCPreview` (``weights`` defaults to
+            :data:`SMOOTH_WEIGHTS`).
+        cutoff_hz: The low-pass's half-power frequency, Hz.
+    """
+
+    name = "mpc-preview-smooth"
+    required_filter = "road_preview"  # evaluate.py adds it to an env without it (observation_options)
+    filter_modes = ("road_free",)  # the road-preview filter's estimate is the relative state
+    filter_mode = "road_free"
+
+    def __init__(
+        self, params: QuarterCarParams, dt: float, max_force: float, cutoff_hz: float = SMOOTH_CUTOFF_HZ, **kwargs: Any
+    ) -> None:
+        kwargs.setdefault("weights", SMOOTH_WEIGHTS)
+        super().__init__(params, dt, max_force, **kwargs)
+        self.cutoff_hz = float(cutoff_hz)
+        self.gain = low_pass_gain(cutoff_hz, self.dt)
+        self.state_size += 1  # the action last applied
+
+    def force_preview(self, obs: np.ndarray, preview: np.ndarray, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        u, inner = super().force_preview(obs, preview, state[:, :-1])
+        last = state[:, -1]
+        applied = last + self.gain * (np.clip(np.asarray(u, dtype=np.float64) / self.max_force, -1.0, 1.0) - last)
+        return applied * self.max_force, np.column_stack([inner, applied])
+
+    @classmethod
+    def front_member(cls, value: float) -> Callable[[Any], Controller]:
+        """The family member with acceleration weight ``value``, the tire weight and the low-pass kept."""
+        weights = replace(SMOOTH_WEIGHTS, acc=value)
+        return lambda env: cls.from_env(env, weights=weights)
+
+    def __repr__(self) -> str:
+        return f"{super().__repr__()[:-1]}, cutoff_hz={self.cutoff_hz:g})"

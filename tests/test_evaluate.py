@@ -46,8 +46,8 @@ def test_policy_all_out_dir_writes_every_file(tmp_path, capsys):
     assert 'mpc-preview, ppo-preview: on the same road, car and noise seeds with {"preview_seconds": 0.5}' in printed
     assert 'ppo-preview-tire, sac-preview-tire: on the same road, car and noise seeds with {"filter"' in printed
     assert (
-        'ppo-preview-smooth, sac-preview-smooth: on the same road, car and noise seeds with {"filter": "road_preview"'
-        in printed
+        "mpc-preview-smooth, ppo-preview-smooth, sac-preview-smooth: on the same road, car and noise seeds with "
+        '{"filter": "road_preview"' in printed
     )
 
     rows = json.loads((out / "metrics.json").read_text())

@@ -140,3 +140,46 @@ def test_control_fronts_robustness_runs_the_member_in_the_suite(benchmark_script
     default = next(r for r in rows if r[0] == "dlqr" and not r[1].replace(".", "").isdigit())
     member = next(r for r in rows if r[:2] == ["dlqr", "50"] and "±" in r[2])
     assert member[2:] == default[1:]
+
+
+def test_mpc_preview_smooth_is_the_tire_aware_preview_law_through_the_low_pass() -> None:
+    """The named law's actions are ForceLowPass(mpc-preview at q1 30, q3 1e6) on every step, reset per episode."""
+    import gymnasium as gym
+
+    from baselines import MPCPreviewSmooth
+    from baselines.mpc import SMOOTH_CUTOFF_HZ, SMOOTH_WEIGHTS
+
+    env = gym.make("QuarterCarActive-v0", filter="road_preview", preview_seconds=0.5, episode_seconds=1.0)
+    smooth = MPCPreviewSmooth.from_env(env)
+    assert smooth.weights == SampledRideWeights(acc=30.0, tire=1e6) == SMOOTH_WEIGHTS
+    wrapped = ForceLowPass(CONTROLLERS["mpc-preview"].from_env(env, weights=SMOOTH_WEIGHTS), SMOOTH_CUTOFF_HZ, 0.01)
+    obs, _ = env.reset(seed=3)
+    s_state = w_state = None
+    raw_seen = []
+    for k in range(100):
+        start = np.array([k == 0])
+        a, s_state = smooth.predict(obs[None], s_state, start)
+        b, w_state = wrapped.predict(obs[None], w_state, start)
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-6)
+        raw_seen.append(float(b[0, 0]))
+        obs, *_ = env.step(a[0])
+    assert np.ptp(raw_seen) > 0.01  # the law did act: the comparison can fail
+    # A new episode starts from zero force: the first action is g times the law's.
+    obs, _ = env.reset(seed=4)
+    first, _ = smooth.predict(obs[None], s_state, np.array([True]))
+    law, _ = CONTROLLERS["mpc-preview"].from_env(env, weights=SMOOTH_WEIGHTS).predict(obs[None])
+    np.testing.assert_allclose(first, low_pass_gain(15.0, 0.01) * law, rtol=1e-5)
+    member = MPCPreviewSmooth.front_member(100.0)(env)
+    assert member.weights.acc == 100.0 and member.weights.tire == 1e6 and member.cutoff_hz == 15.0
+    with pytest.raises(ValueError, match="cutoff must be a number > 0"):
+        MPCPreviewSmooth.from_env(env, cutoff_hz=0.0)
+
+
+def test_evaluate_gives_mpc_preview_smooth_its_filter_and_refuses_another() -> None:
+    from susp_gym.cli import evaluate as cli
+
+    assert cli.observation_options("mpc-preview-smooth", {}) == {"preview_seconds": 0.5, "filter": "road_preview"}
+    assert cli.observation_options("mpc-preview-smooth", {"filter": "road_preview", "preview_seconds": 0.3}) == {}
+    assert cli.observation_options("mpc-preview", {}) == {"preview_seconds": 0.5}  # no filter of its own
+    with pytest.raises(ValueError, match="give filter 'road_preview' in --env-kwargs \\(got 'road_free'\\)"):
+        cli.observation_options("mpc-preview-smooth", {"filter": "road_free"})

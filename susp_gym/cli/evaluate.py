@@ -167,19 +167,28 @@ def observation_options(name: str, env_kwargs: dict[str, Any], trust_model: bool
     """The env options policy ``name``'s observation needs that ``env_kwargs`` does not give (``{}``: none).
 
     A controller with ``requires_preview`` needs a road preview (``mpc.DEFAULT_PREVIEW_HORIZON`` when none is
-    given); a saved agent needs the preview and the filter of its memory spec
-    (:func:`agents.features.observation_needs`). The policy then drives the same road, car and noise seeds
-    with these options added. ``ValueError`` when ``env_kwargs`` sets one of them to something else (or the
-    agent's preview needs another control period ``dt``, which is not an observation option).
+    given), one with ``required_filter`` that filter's estimate; a saved agent needs the preview and the filter
+    of its memory spec (:func:`agents.features.observation_needs`). The policy then drives the same road, car
+    and noise seeds with these options added. ``ValueError`` when ``env_kwargs`` sets one of them to something
+    else (or the agent's preview needs another control period ``dt``, which is not an observation option).
     """
     cfg = EnvConfig.from_kwargs(dict(env_kwargs))
     cls = CONTROLLERS.get(name)
     if cls is not None:
-        if not getattr(cls, "requires_preview", False) or cfg.preview_steps:
-            return {}
-        if "preview_seconds" in env_kwargs:
-            raise ValueError(f"{name} needs road preview: give preview_seconds > 0 in --env-kwargs")
-        return {"preview_seconds": DEFAULT_PREVIEW_HORIZON}
+        need: dict[str, Any] = {}
+        if getattr(cls, "requires_preview", False) and not cfg.preview_steps:
+            if "preview_seconds" in env_kwargs:
+                raise ValueError(f"{name} needs road preview: give preview_seconds > 0 in --env-kwargs")
+            need["preview_seconds"] = DEFAULT_PREVIEW_HORIZON
+        required = getattr(cls, "required_filter", None)
+        if required is not None and cfg.filter != required:
+            if "filter" in env_kwargs:
+                raise ValueError(
+                    f"{name} observes the {required!r} filter's estimate: give filter {required!r} in --env-kwargs "
+                    f"(got {cfg.filter!r})"
+                )
+            need["filter"] = required
+        return need
     spec = _agent_memory(name, trust_model)
     if spec is None:
         return {}
