@@ -474,10 +474,20 @@ def test_a_residual_agent_trains_on_its_base_law_is_evaluated_before_its_first_u
     agent = load_agent(run / "best_model.zip")  # unbound: the evaluation binds it to each env
     res = evaluate("res", lambda env: agent.with_env(env), env_kwargs=env_kwargs, episodes=1)
     assert res.summary["steps"] == 50
-    with pytest.raises(ValueError, match="residual must be null or one of"):
-        from susp_gym.cli import train
+    from susp_gym.cli import train
 
+    with pytest.raises(ValueError, match="residual must be null or one of"):
         train.config_from_args(train.build_parser().parse_args(["-p", "residual=nope"]), [])
+    # A base law's observation must be the training env's: checked before any directory is made.
+    with pytest.raises(ValueError, match="residual=mpc-preview: the base law needs the road preview"):
+        train.config_from_args(train.build_parser().parse_args(["-p", "residual=mpc-preview"]), [])
+    argv = ["-p", "residual=mpc-preview-smooth", "--env-kwargs", '{"preview_seconds": 0.5}']
+    with pytest.raises(ValueError, match=r"observes the 'road_preview' filter's estimate.*got 'known_road'"):
+        train.config_from_args(train.build_parser().parse_args(argv), argv)
+    argv[-1] = '{"preview_seconds": 0.5, "filter": "road_preview"}'
+    assert train.config_from_args(train.build_parser().parse_args(argv), argv).hyperparams["residual"] == (
+        "mpc-preview-smooth"
+    )
 
 
 def test_an_agent_trained_with_the_road_preview_sees_it_and_is_selected_on_an_env_with_it(

@@ -172,7 +172,7 @@ def config_from_args(args: argparse.Namespace, argv: list[str]) -> TrainConfig:
     if args.n_envs is not None:
         hp["n_envs"] = args.n_envs
     check_hyperparams(args.algo, hp)
-    check_residual(hp)
+    check_residual(hp, env_kwargs)
     check_same_observation(env_kwargs, eval_env_kwargs)
     total = 100_000 if args.total_timesteps is None else args.total_timesteps
     for name, value, low in (
@@ -219,11 +219,28 @@ def check_select_by(select_by: str) -> None:
         raise ValueError(f"--select-by must be one of {list(SELECT_BY)}, got {select_by!r}")
 
 
-def check_residual(hp: dict[str, Any]) -> None:
-    """A residual agent's base law must be a classical controller name (``-p residual=dlqr``)."""
+def check_residual(hp: dict[str, Any], env_kwargs: dict[str, Any] | None = None) -> None:
+    """A residual agent's base law must be a classical controller name (``-p residual=dlqr``) whose observation
+    the training env gives (``env_kwargs``): the road preview of ``mpc-preview``, the filter of ``mpc-preview-smooth``.
+    """
     from agents.features import MemorySpec, residual_class
+    from susp_gym.envs.config import EnvConfig
 
-    residual_class(MemorySpec.from_json(hp))
+    cls = residual_class(MemorySpec.from_json(hp))
+    if cls is None or env_kwargs is None:
+        return
+    env = EnvConfig.from_kwargs(dict(env_kwargs))
+    if getattr(cls, "requires_preview", False) and not env.preview_steps:
+        raise ValueError(
+            f"-p residual={cls.name}: the base law needs the road preview; give preview_seconds > 0 "
+            "(e.g. 0.5) in --env-kwargs"
+        )
+    required = getattr(cls, "required_filter", None)
+    if required is not None and env.filter != required:
+        raise ValueError(
+            f"-p residual={cls.name}: the base law observes the {required!r} filter's estimate; give "
+            f'"filter": "{required}" in --env-kwargs (got {env.filter!r})'
+        )
 
 
 def check_same_observation(env_kwargs: dict[str, Any], eval_env_kwargs: dict[str, Any]) -> None:
