@@ -67,6 +67,9 @@ class Controller:
     # a controller with ``uses_preview`` gets the ``p_k`` through :meth:`force_preview`, the others never see them.
     preview_steps: int = 0
     uses_preview: bool = False
+    # The env's ``filter`` the law is designed on, if one (evaluate.py adds it, as it adds a preview); None: any.
+    required_filter: str | None = None
+    filters_force: bool = False  # its predict low-passes its own force (MPCPreviewSmooth)
 
     def __init__(self, params: QuarterCarParams, dt: float, max_force: float) -> None:
         if not isinstance(params, self.params_type):

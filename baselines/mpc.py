@@ -418,6 +418,18 @@ class MPCPreviewSmooth(MPCPreview):
     required_filter = "road_preview"  # evaluate.py adds it to an env without it (observation_options)
     filter_modes = ("road_free",)  # the road-preview filter's estimate is the relative state
     filter_mode = "road_free"
+    filters_force = True
+
+    @classmethod
+    def from_env(cls, env: Any, **kwargs: Any) -> Controller:
+        """:meth:`Controller.from_env`, on an env with the road-preview filter only (another raises ``ValueError``)."""
+        base = env.unwrapped if hasattr(env, "unwrapped") else env
+        if getattr(base, "filter", cls.required_filter) != cls.required_filter:
+            raise ValueError(
+                f"{cls.name} observes the {cls.required_filter!r} filter's estimate; the env's filter is "
+                f"{base.filter!r}: make it with filter={cls.required_filter!r}"
+            )
+        return super().from_env(env, **kwargs)
 
     def __init__(
         self, params: QuarterCarParams, dt: float, max_force: float, cutoff_hz: float = SMOOTH_CUTOFF_HZ, **kwargs: Any

@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from susp_gym.evaluation import EvaluationResult, Policy, evaluate
-from susp_gym.metrics import within_limits
+from susp_gym.metrics import json_ready, within_limits
 
 FRONT_KEYS: tuple[str, ...] = ("rms_acc", "peak_acc", "peak_rsd", "peak_rtf", "peak_force", "wk_rms_acc")
 ORACLE = "oracle"
@@ -314,7 +314,7 @@ def write_fronts(
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / "fronts.json"
     doc = {**dict(meta or {}), "fronts": [f.to_dict() for f in fronts]}
-    path.write_text(json.dumps(doc, indent=2, allow_nan=True) + "\n")
+    path.write_text(json.dumps(json_ready(doc), indent=2, allow_nan=False) + "\n")  # no value: null
     written = [path]
     if figure:
         written.append(plot_fronts(fronts, out_dir / "front.png", title=str((meta or {}).get("road", ""))))

@@ -260,8 +260,24 @@ def selection_key(row: dict[str, Any]) -> tuple[float, float, float]:
     return float(row.get("failure_rate", 0.0)), float(outside), float(third)
 
 
+def json_ready(obj: Any) -> Any:
+    """``obj`` with every non-finite float (a gap where the oracle has no point, say) as ``None``: strict JSON."""
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: json_ready(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_ready(v) for v in obj]
+    return obj
+
+
 def best_checkpoint(rows: list[dict[str, Any]]) -> int | None:
-    """Steps of the evaluation a run's ``best_model.zip`` holds (lowest :func:`selection_key`); None without rows."""
+    """Steps of the evaluation a run's ``best_model.zip`` holds (lowest :func:`selection_key`); None without rows.
+
+    The rows must be of one criterion: all with ``rms_ratio_completed`` (``--select-by rms_ratio``) or none.
+    """
+    if len({"rms_ratio_completed" in r for r in rows}) > 1:
+        raise ValueError("evaluation rows mix selection criteria (some have rms_ratio_completed, some not)")
     return int(min(rows, key=selection_key)["timesteps"]) if rows else None
 
 

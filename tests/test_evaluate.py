@@ -212,9 +212,17 @@ def test_all_leaves_out_what_needs_a_missing_package_and_a_named_one_says_what_t
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "osqp" else real(name, *a))
     names = evaluate.parse_policies("all", {})
     # mpc's QP, and the agents whose base law is an MPC, need osqp; the dlqr-based agents do not.
-    assert not {"mpc", "mpc-preview", "ppo-preview-tire", "sac-preview-tire", "sac-preview-smooth"} & set(names)
+    needs_osqp = {"mpc", "mpc-preview", "mpc-preview-smooth", "ppo-preview-tire", "sac-preview-tire"}
+    assert not (needs_osqp | {"ppo-preview-smooth", "sac-preview-smooth"}) & set(names)
     assert {"dlqr", "ppo-preview", "ppo-residual"} <= set(names)
     assert "note: skipping ppo-preview-tire: needs osqp" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         evaluate.main(["--policy", "sac-preview-tire", "--episodes", "1", "--no-progress"])
     assert "sac-preview-tire needs osqp: pip install -e '.[mpc]'" in capsys.readouterr().err
+
+
+def test_all_says_why_it_leaves_out_a_controller_whose_observation_clashes(capsys):
+    names = evaluate.parse_policies("all", {"filter": "road_free", "preview_seconds": 0.5})
+    assert "mpc-preview-smooth" not in names and "mpc-preview" in names
+    err = capsys.readouterr().err
+    assert "note: skipping mpc-preview-smooth: mpc-preview-smooth observes the 'road_preview' filter's estimate" in err

@@ -155,15 +155,15 @@ def test_mpc_preview_smooth_is_the_tire_aware_preview_law_through_the_low_pass()
     wrapped = ForceLowPass(CONTROLLERS["mpc-preview"].from_env(env, weights=SMOOTH_WEIGHTS), SMOOTH_CUTOFF_HZ, 0.01)
     obs, _ = env.reset(seed=3)
     s_state = w_state = None
-    raw_seen = []
+    applied = []
     for k in range(100):
         start = np.array([k == 0])
         a, s_state = smooth.predict(obs[None], s_state, start)
         b, w_state = wrapped.predict(obs[None], w_state, start)
         np.testing.assert_allclose(a, b, rtol=0, atol=1e-6)
-        raw_seen.append(float(b[0, 0]))
+        applied.append(float(b[0, 0]))
         obs, *_ = env.step(a[0])
-    assert np.ptp(raw_seen) > 0.01  # the law did act: the comparison can fail
+    assert np.ptp(applied) > 0.01  # the law did act: the comparison can fail
     # A new episode starts from zero force: the first action is g times the law's.
     obs, _ = env.reset(seed=4)
     first, _ = smooth.predict(obs[None], s_state, np.array([True]))
@@ -173,6 +173,35 @@ def test_mpc_preview_smooth_is_the_tire_aware_preview_law_through_the_low_pass()
     assert member.weights.acc == 100.0 and member.weights.tire == 1e6 and member.cutoff_hz == 15.0
     with pytest.raises(ValueError, match="cutoff must be a number > 0"):
         MPCPreviewSmooth.from_env(env, cutoff_hz=0.0)
+    free = gym.make("QuarterCarActive-v0", filter="road_free", preview_seconds=0.5)
+    with pytest.raises(ValueError, match="observes the 'road_preview' filter's estimate; the env's filter is"):
+        MPCPreviewSmooth.from_env(free)
+
+
+def test_mpc_preview_smooth_keeps_the_mpcs_warm_start_and_each_cars_filter_in_a_batch() -> None:
+    """With OSQP solving every step, the sliced state must carry the MPC's warm start; per-car episode starts."""
+    import gymnasium as gym
+
+    from baselines import MPCPreviewSmooth
+    from baselines.mpc import SMOOTH_WEIGHTS
+
+    env = gym.make("QuarterCarActive-v0", filter="road_preview", preview_seconds=0.5, episode_seconds=1.0)
+    smooth = MPCPreviewSmooth.from_env(env, unconstrained_first=False)
+    inner = CONTROLLERS["mpc-preview"].from_env(env, weights=SMOOTH_WEIGHTS, unconstrained_first=False)
+    wrapped = ForceLowPass(inner, 15.0, 0.01)
+    obs = []
+    for seed in (5, 6):
+        o, _ = env.reset(seed=seed)
+        obs.append(o)
+    batch = np.array(obs)
+    s_state = w_state = None
+    for k in range(60):
+        start = np.array([k == 0, k in (0, 30)])  # car 1 starts a new episode at step 30
+        a, s_state = smooth.predict(batch, s_state, start)
+        b, w_state = wrapped.predict(batch, w_state, start)
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-6)
+        batch = batch + 0.001 * np.sin(k + np.arange(batch.shape[1]))  # observations that move
+    assert smooth.qp_solves > 0  # OSQP ran, warm-started from the state
 
 
 def test_evaluate_gives_mpc_preview_smooth_its_filter_and_refuses_another() -> None:

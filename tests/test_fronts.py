@@ -95,11 +95,15 @@ def test_front_cli_writes_the_files_and_points(tmp_path, capsys):
         ]
     )
     assert code == 0
-    doc = json.loads((out / "fronts.json").read_text())
+
+    def no_nan(constant: str) -> None:
+        raise AssertionError(f"fronts.json holds {constant}: not strict JSON")
+
+    doc = json.loads((out / "fronts.json").read_text(), parse_constant=no_nan)
     by_name = {f["name"]: f for f in doc["fronts"]}
     assert [p["knob"] for p in by_name["lqr"]["points"]] == [10.0, 100.0]
     assert [p["label"] for p in by_name["points"]["points"]] == ["passive", "lqr-sdre"]
-    assert all(math.isnan(p["gap"]) for f in doc["fronts"] for p in f["points"])  # no oracle: no gap
+    assert all(p["gap"] is None for f in doc["fronts"] for p in f["points"])  # no oracle: no gap (null)
     assert doc["road"] == "paper road"
     assert (out / "front.png").read_bytes()[:8] == PNG_MAGIC
     text = capsys.readouterr().out

@@ -485,6 +485,9 @@ def test_a_residual_agent_trains_on_its_base_law_is_evaluated_before_its_first_u
     with pytest.raises(ValueError, match=r"observes the 'road_preview' filter's estimate.*got 'known_road'"):
         train.config_from_args(train.build_parser().parse_args(argv), argv)
     argv[-1] = '{"preview_seconds": 0.5, "filter": "road_preview"}'
+    with pytest.raises(ValueError, match="low-passes its own force, and action_filter_hz would filter it a second"):
+        twice = [*argv, "-p", "action_filter_hz=15"]
+        train.config_from_args(train.build_parser().parse_args(twice), twice)
     assert train.config_from_args(train.build_parser().parse_args(argv), argv).hyperparams["residual"] == (
         "mpc-preview-smooth"
     )
@@ -593,6 +596,24 @@ def test_select_by_rms_ratio_logs_the_ratio_to_passive_the_best_model_minimises(
     assert rows[0]["ratio_episodes"] == 2
     with pytest.raises(ValueError, match=r"--select-by must be one of \['rms_acc', 'rms_ratio'\], got 'ratio'"):
         train.config_from_args(train.build_parser().parse_args(["--select-by", "ratio"]), [])
+    # A resumed run keeps its criterion: another one is refused, the same one (or none) accepted.
+    again = ["--resume", str(run), "--select-by", "rms_acc"]
+    with pytest.raises(ValueError, match="selects its best model by rms_ratio; a resumed run keeps its criterion"):
+        train.resume_config(train.build_parser().parse_args(again), again)
+    assert train.resume_config(train.build_parser().parse_args(again[:2]), again[:2]).select_by == "rms_ratio"
+    # Rows of one run share a criterion; a mixed log is refused rather than read with two keys.
+    from susp_gym.metrics import best_checkpoint
+
+    with pytest.raises(ValueError, match="mix selection criteria"):
+        best_checkpoint([rows[0], {"timesteps": 5, "rms_acc": 0.1, "outside_limits": 0}])
+
+
+def test_json_ready_writes_a_missing_value_as_null() -> None:
+    from susp_gym.metrics import json_ready
+
+    out = json_ready({"gap": math.nan, "rows": [math.inf, 1.5, (np.float64(-math.inf), "x")], "n": 3})
+    assert out == {"gap": None, "rows": [None, 1.5, [None, "x"]], "n": 3}
+    json.dumps(out, allow_nan=False)  # strict JSON
 
 
 def _episode(rms: float, failed: bool = False, peak_rtf: float = 0.5) -> dict[str, float]:

@@ -180,7 +180,7 @@ def observation_options(name: str, env_kwargs: dict[str, Any], trust_model: bool
             if "preview_seconds" in env_kwargs:
                 raise ValueError(f"{name} needs road preview: give preview_seconds > 0 in --env-kwargs")
             need["preview_seconds"] = DEFAULT_PREVIEW_HORIZON
-        required = getattr(cls, "required_filter", None)
+        required = cls.required_filter
         if required is not None and cfg.filter != required:
             if "filter" in env_kwargs:
                 raise ValueError(
@@ -235,8 +235,7 @@ def _can_run(name: str, env_kwargs: dict[str, Any]) -> bool:
     try:
         observation_options(name, env_kwargs)
     except ValueError as exc:
-        if name not in CONTROLLERS:
-            print(f"note: skipping {name}: {exc}", file=sys.stderr)
+        print(f"note: skipping {name}: {exc}", file=sys.stderr)
         return False
     missing = _missing_modules(name)
     if missing:

@@ -121,7 +121,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-episodes", type=int, default=5, help="held-out noise seeds per evaluation")
     p.add_argument(
         "--select-by",
-        default="rms_acc",
+        default=None,
         help="the best model's last criterion: rms_acc (mean over the selection episodes, the default) or "
         "rms_ratio (mean per-episode ratio to passive on the same episode, the robustness suite's statistic)",
     )
@@ -191,7 +191,8 @@ def config_from_args(args: argparse.Namespace, argv: list[str]) -> TrainConfig:
     if args.eval_episodes > TRAIN_SEED_BASE - EVAL_SEED_BASE:
         raise ValueError(f"--eval-episodes must be at most {TRAIN_SEED_BASE - EVAL_SEED_BASE} (seeds would overlap)")
     check_device(args.device)
-    check_select_by(args.select_by)
+    select_by = "rms_acc" if args.select_by is None else args.select_by
+    check_select_by(select_by)
     return TrainConfig(
         algo=args.algo,
         total_timesteps=total,
@@ -203,7 +204,7 @@ def config_from_args(args: argparse.Namespace, argv: list[str]) -> TrainConfig:
         hyperparams=hp,
         eval_freq=args.eval_freq,
         eval_episodes=args.eval_episodes,
-        select_by=args.select_by,
+        select_by=select_by,
         torch_threads=args.torch_threads,
         checkpoint_freq=args.checkpoint_freq,
         keep_evaluated=args.keep_evaluated,
@@ -226,8 +227,17 @@ def check_residual(hp: dict[str, Any], env_kwargs: dict[str, Any] | None = None)
     from agents.features import MemorySpec, residual_class
     from susp_gym.envs.config import EnvConfig
 
-    cls = residual_class(MemorySpec.from_json(hp))
-    if cls is None or env_kwargs is None:
+    spec = MemorySpec.from_json(hp)
+    cls = residual_class(spec)
+    if cls is None:
+        return
+    if cls.filters_force and spec.action_filter_hz is not None:
+        raise ValueError(
+            f"-p residual={cls.name} low-passes its own force, and action_filter_hz would filter it a second "
+            "time; use residual=mpc-preview with its weights and action_filter_hz (the shipped smooth agents' "
+            "configuration), or drop action_filter_hz"
+        )
+    if env_kwargs is None:
         return
     env = EnvConfig.from_kwargs(dict(env_kwargs))
     if getattr(cls, "requires_preview", False) and not env.preview_steps:
@@ -415,6 +425,12 @@ def make_callbacks(cfg: TrainConfig, run_dir: Path, progress: bool) -> list[Any]
             row = {"timesteps": self.num_timesteps, **{k: s[k] for k in keys}, **selection_row(rows, self.reference)}
             if "rms_ratio_completed" in row:
                 self.logger.record("eval/rms_ratio", row["rms_ratio_completed"])
+                if row["ratio_episodes"] == 0:
+                    print(
+                        "warning: --select-by rms_ratio: no selection episode that both this model and passive "
+                        "completed (with RMS > 0); the ratio is infinite and ranks nothing",
+                        file=sys.stderr,
+                    )
             rows = [r for r in read_evaluations(self.log_path) if r["timesteps"] < self.num_timesteps]
             atomic_write_text(self.log_path, "".join(json.dumps(r) + "\n" for r in [*rows, row]))
             best = selection_key(row) < self.best
@@ -764,6 +780,11 @@ def resume_config(args: argparse.Namespace, argv: list[str]) -> TrainConfig:
                 "code they carry; pass --trust-model if you trust whoever made it"
             )
         print(f"warning: --resume {run_dir}: {reason}; loading it anyway (--trust-model)", file=sys.stderr)
+    if args.select_by is not None and args.select_by != cfg.select_by:
+        raise ValueError(
+            f"--resume {run_dir}: the run selects its best model by {cfg.select_by}; a resumed run keeps its "
+            f"criterion (got --select-by {args.select_by})"
+        )
     if args.total_timesteps is not None:
         if args.total_timesteps < 1:
             raise ValueError(f"--total-timesteps must be an integer >= 1, got {args.total_timesteps}")
