@@ -89,6 +89,10 @@ class MPC(DLQR):
             heights before they are differenced (module docstring); None: no smoothing.
         unconstrained_first: Take the unconstrained minimiser where it keeps every limit (the
             exact solution there); False: OSQP solves every step (for comparisons).
+        rate_weight: ``r_rate`` (N^-2 s^2 >= 0) of a move-suppression term ``r_rate * integral of
+            u'^2 dt``, taken as ``r_rate / dt * (u_k - u_{k-1})^2`` per period over the horizon,
+            ``u_{-1}`` the force the law applied last (0 at an episode start). 0: none, the
+            first move is dlqr's where no limit binds. The terminal cost does not see it.
 
     Attributes:
         fallbacks: Steps on which OSQP returned no solution and the dlqr law was applied.
@@ -121,6 +125,7 @@ class MPC(DLQR):
         osqp_settings: dict[str, Any] | None = None,
         preview_cutoff: float | None = DEFAULT_PREVIEW_CUTOFF,
         unconstrained_first: bool = True,
+        rate_weight: float = 0.0,
     ) -> None:
         import osqp  # the optional extra .[mpc]
 
@@ -132,6 +137,10 @@ class MPC(DLQR):
                 raise ValueError(f"{label} must be in (0, 1], got {value}")
         if len(slack_weights) != 2 or not all(math.isfinite(w) and w > 0 for w in slack_weights):
             raise ValueError(f"slack_weights must be two finite numbers > 0, got {slack_weights!r}")
+        ok_rate = not isinstance(rate_weight, bool) and isinstance(rate_weight, (int, float, np.integer, np.floating))
+        if not (ok_rate and math.isfinite(rate_weight) and rate_weight >= 0):
+            raise ValueError(f"rate_weight must be a finite number >= 0 (N^-2 s^2), got {rate_weight!r}")
+        self.rate_weight = float(rate_weight)
         if preview_cutoff is not None and not (math.isfinite(preview_cutoff) and 0 < preview_cutoff < 0.5 / dt):
             raise ValueError(f"preview_cutoff must be None or in (0, {0.5 / dt:g}) Hz, got {preview_cutoff}")
         self.preview_cutoff = preview_cutoff
@@ -162,8 +171,9 @@ class MPC(DLQR):
         }
         self._solver.setup(self._p, self._q0, self._a, self._l0, self._u0, **settings)
         self.n_var, self.n_con = self._a.shape[1], self._a.shape[0]
-        # Memory per env: a flag (1: a previous solution is stored), the primal and the dual solution.
-        self.state_size = 1 + self.n_var + self.n_con
+        # Memory per env: a flag (1: a previous solution is stored), the primal and the dual solution, and
+        # the normalised force applied last (the move-suppression term's u_{-1}).
+        self.state_size = 1 + self.n_var + self.n_con + 1
 
     # ----------------------------------------------------------------- setup
     def _build(self, slack_weights: tuple[float, float]) -> None:
@@ -199,17 +209,24 @@ class MPC(DLQR):
             h += zu.T @ md @ zu
             fx += zu.T @ md @ zx
             fw += zu.T @ md @ zw
+        # Move suppression: r (D v - e_0 v_prev)^T (D v - e_0 v_prev), D the first differences of v_0 .. v_{N-1}.
+        r_move = self.rate_weight * self.max_force**2 / self.dt
+        diff = eye - np.eye(n, k=-1)
+        h += r_move * diff.T @ diff
+        fp = -r_move * diff.T @ eye[0]
         # OSQP minimises 1/2 z^T P z + q^T z: P = 2 h, q = 2 (fx x0 + fw w); scaled to a unit mean diagonal.
         c = 1.0 / np.mean(np.diag(h))
-        self._fx, self._fw = 2.0 * c * fx, 2.0 * c * fw
-        # The unconstrained minimiser v* = -h^-1 (fx x0 + fw w) and, for the limit check, the soft rows at v*.
+        self._fx, self._fw, self._fp = 2.0 * c * fx, 2.0 * c * fw, 2.0 * c * fp
+        # The unconstrained minimiser v* = -h^-1 (fx x0 + fw w + fp v_prev) and, for the limit check, the soft rows.
         self._vx, self._vw = -np.linalg.solve(h, fx), -np.linalg.solve(h, fw)
+        self._vp = -np.linalg.solve(h, fp)
         # Soft rows, the limits over their bounds at k = 1..N: y = G v + Gx x0 + Gw w, |y_j| <= 1 + e_j.
         lim = m.limits / np.array([[self.rsd_limit], [self.rtf_limit]])
         g = np.einsum("ij,kjl->kil", lim, su[1:]).reshape(2 * n, n)
         self._gx = np.einsum("ij,kjl->kil", lim, sx[1:]).reshape(2 * n, nx)
         self._gw = np.einsum("ij,kjl->kil", lim, sw[1:]).reshape(2 * n, n)
         self._yx, self._yw = g @ self._vx + self._gx, g @ self._vw + self._gw
+        self._yp = g @ self._vp
         rho1, rho2 = slack_weights
         self._p = sp.triu(sp.block_diag([2.0 * c * h, 2.0 * rho2 * np.eye(2)]), format="csc")
         which = np.tile(np.eye(2), (n, 1))  # soft row (k, j) belongs to slack j
@@ -268,13 +285,16 @@ class MPC(DLQR):
             self._smoother = np.linalg.inv(np.eye(steps) + lam * d2.T @ d2)
         return self._smoother
 
-    def solve(self, x_rel: np.ndarray, w: np.ndarray, warm: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
+    def solve(
+        self, x_rel: np.ndarray, w: np.ndarray, warm: np.ndarray | None = None, v_prev: float = 0.0
+    ) -> tuple[np.ndarray, bool]:
         """Solve the QP for one state ``x_rel`` (4,) and forecast ``w`` (N,).
 
         Args:
             x_rel: Relative state.
             w: Road velocity over each period of the horizon, m/s.
             warm: A previous ``(primal, dual)`` solution, concatenated, already shifted; None: cold start.
+            v_prev: The normalised force applied last (the move-suppression term's; unused at ``rate_weight`` 0).
 
         Returns:
             ``(solution, ok)``: the primal and dual solution concatenated and whether it was
@@ -288,14 +308,17 @@ class MPC(DLQR):
             if forecast:
                 v += self._vw @ w
                 y += self._yw @ w
+            if v_prev and self.rate_weight:
+                v += self._vp * v_prev
+                y += self._yp * v_prev
             if np.max(np.abs(v)) <= 1.0 and np.max(np.abs(y)) <= 1.0:
                 # No limit binds at the unconstrained minimiser: it is the QP's solution, with no slack.
                 return np.concatenate([v, [0.0, 0.0], self._cold_dual]), True
         self.qp_solves += 1
-        return self._solve_qp(x_rel, w, forecast, warm)
+        return self._solve_qp(x_rel, w, forecast, warm, v_prev)
 
     def _solve_qp(
-        self, x_rel: np.ndarray, w: np.ndarray, forecast: bool, warm: np.ndarray | None
+        self, x_rel: np.ndarray, w: np.ndarray, forecast: bool, warm: np.ndarray | None, v_prev: float = 0.0
     ) -> tuple[np.ndarray, bool]:
         n, ns = self.horizon_steps, self._n_soft
         q = self._q0.copy()
@@ -304,6 +327,8 @@ class MPC(DLQR):
         if forecast:
             q[:n] += self._fw @ w
             offset += self._gw @ w
+        if v_prev and self.rate_weight:
+            q[:n] += self._fp * v_prev
         lo, hi = self._l0.copy(), self._u0.copy()
         hi[:ns] -= offset
         lo[ns : 2 * ns] -= offset
@@ -347,14 +372,15 @@ class MPC(DLQR):
         new = np.zeros_like(state)
         for i, x in enumerate(x_rel):
             w = self.road_forecast(None if preview is None else preview[i])
-            warm = state[i, 1:][self._shift_index] if state[i, 0] > 0.5 else None
-            sol, ok = self.solve(x, w, warm)
+            warm = state[i, 1:-1][self._shift_index] if state[i, 0] > 0.5 else None
+            sol, ok = self.solve(x, w, warm, float(state[i, -1]))
             if ok:
                 u[i] = min(1.0, max(-1.0, self.first_move(sol))) * self.max_force
-                new[i, 0], new[i, 1:] = 1.0, sol
+                new[i, 0], new[i, 1:-1] = 1.0, sol
             else:
                 self.fallbacks += 1
                 u[i] = float(np.clip(-(x @ self.gain_relative), -self.max_force, self.max_force))
+            new[i, -1] = u[i] / self.max_force
         return u, new
 
     def force(self, obs: np.ndarray, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -20,6 +20,8 @@ for an env without its own preview; the episodes then run one by one.
 filter) in place of the filter's estimate (``TrueState``): what the estimate
 costs the law, one episode at a time. ``--force-cutoff F`` passes every law's
 force through a first-order low-pass at ``F`` Hz (:class:`baselines.ForceLowPass`).
+``--rate-weight R`` gives the MPC families a move-suppression term
+(``rate_weight`` of :class:`baselines.mpc.MPC`).
 ``--robustness N`` also runs each member in the robustness suite (N episodes,
 default ranges, the paper road and ISO C), with the env options of
 ``--env-kwargs`` other than the road added to its own env.
@@ -30,6 +32,7 @@ from __future__ import annotations
 import argparse
 import json
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -38,6 +41,7 @@ import susp_gym  # noqa: F401  (registers the env)
 from baselines import CONTROLLERS, LQR, ForceLowPass, Passive
 from baselines.dlqr import SampledRideWeights
 from baselines.lqr import RideWeights
+from baselines.mpc import MPC, SMOOTH_WEIGHTS, MPCPreviewSmooth
 from susp_gym import core
 from susp_gym.evaluation import evaluate
 from susp_gym.kalman import to_relative
@@ -86,19 +90,28 @@ class TrueState:
         return self.controller.predict(obs, state, episode_start)
 
 
-def family(name: str, weights: dict[str, float]) -> tuple[Callable[[float], Callable[[Any], Any]], tuple[float, ...]]:
-    """``(member, default values)`` of a family name; ``weights``: the other ride weights of dlqr and mpc."""
+def family(
+    name: str, weights: dict[str, float], rate_weight: float | None = None
+) -> tuple[Callable[[float], Callable[[Any], Any]], tuple[float, ...]]:
+    """``(member, default values)`` of a family name; ``weights``: the other ride weights of dlqr and mpc;
+    ``rate_weight``: the MPCs' move-suppression weight (``baselines.mpc.MPC``), None: their default."""
+    if name != "lqr" and name not in CONTROLLERS:
+        raise ValueError(f"unknown family {name!r}; allowed: {', '.join(sorted({'lqr', *CONTROLLERS}))}")
+    if rate_weight is not None and not (name in CONTROLLERS and issubclass(CONTROLLERS[name], MPC)):
+        raise ValueError(f"--rate-weight is an MPC option (mpc, mpc-preview), not {name}'s")
     if name == "lqr":
         return (lambda q1: lambda env: LQR.from_env(env, weights=RideWeights(acc=q1))), LQR_VALUES
     cls = CONTROLLERS[name]
     if cls.front_knob is None:
         raise ValueError(f"{name} is not a front family")
-    if not weights:
+    if not weights and rate_weight is None:
         return cls.front_member, cls.front_values
+    extra = {} if rate_weight is None else {"rate_weight": rate_weight}
 
     def member(q1: float) -> Callable[[Any], Any]:
-        w = SampledRideWeights(acc=q1, **weights)
-        return lambda env: cls.from_env(env, weights=w)
+        base = SMOOTH_WEIGHTS if issubclass(cls, MPCPreviewSmooth) else SampledRideWeights()  # the class default
+        w = replace(base, acc=q1, **weights)
+        return lambda env: cls.from_env(env, weights=w, **extra)
 
     return member, cls.front_values
 
@@ -155,6 +168,12 @@ def main(argv: list[str] | None = None) -> None:
         help="pass every law's force through a first-order low-pass at this cut-off, Hz (baselines.ForceLowPass)",
     )
     parser.add_argument(
+        "--rate-weight",
+        type=float,
+        default=None,
+        help="mpc, mpc-preview: the move-suppression weight r_rate, N^-2 s^2 (baselines.mpc.MPC's rate_weight)",
+    )
+    parser.add_argument(
         "--robustness",
         type=int,
         default=0,
@@ -171,20 +190,26 @@ def main(argv: list[str] | None = None) -> None:
             env_kwargs[key] = getattr(args, key)
     seeds = f"seeds {args.seed}..{args.seed + args.episodes - 1}"
     low_pass = f"; force low-pass {args.force_cutoff:g} Hz" if args.force_cutoff is not None else ""
-    print(f"env kwargs {env_kwargs}; weights {weights}; {args.episodes} episodes, {seeds}{low_pass}")
+    rate = f"; rate weight {args.rate_weight:g}" if args.rate_weight is not None else ""
+    families = [name.strip() for name in args.family.split(",")]
+    try:
+        members = {name: family(name, weights, args.rate_weight) for name in families}
+    except ValueError as exc:
+        parser.error(str(exc))
+    print(f"env kwargs {env_kwargs}; weights {weights}; {args.episodes} episodes, {seeds}{low_pass}{rate}")
     header = f"{'member':<22}{'RMS acc':>9}{'pk acc':>9}{'pk RSD':>9}{'pk RTF':>9}{'fail':>6}"
     header += f"{'max RTF':>9}{'lifted':>8}{'F rate':>9}"
     passive = evaluate("passive", Passive.from_env, env_kwargs=env_kwargs, episodes=args.episodes, seed=args.seed)
     print(header)
     print(row("passive", passive))
-    for name in args.family.split(","):
-        member, values = family(name.strip(), weights)
+    for name in families:
+        member, values = members[name]
         if args.values:
             values = tuple(float(v) for v in args.values.split(","))
         batch_size: int | None = 256
         for value in values:
             factory = member(value)
-            if args.exact_preview is not None and name.strip() == "mpc-preview":
+            if args.exact_preview is not None and name == "mpc-preview":
                 factory = _exact_preview_factory(CONTROLLERS["mpc-preview"], value, args.exact_preview, weights)
                 batch_size = None
             if args.true_state:

@@ -141,7 +141,7 @@ def test_mpc_keeps_its_four_state_prediction():
 
     c = MPC.from_env(gym.make("QuarterCarActive-v0"), weights=BODY_WEIGHTS)
     assert c.gain_body is None and not c.uses_body_height
-    assert c.state_size == 1 + c.n_var + c.n_con
+    assert c.state_size == 1 + c.n_var + c.n_con + 1  # flag, primal, dual, the force applied last
 
 
 @pytest.mark.parametrize("value", [-1.0, np.nan, np.inf, "1e4", True])

@@ -169,6 +169,67 @@ def test_the_unconstrained_shortcut_is_the_qp_solution_where_no_limit_binds():
     assert np.max(np.abs(mpc.predicted_limits(x, mpc.planned_forces(sol))[:, 0])) < peak - 0.05
 
 
+def test_move_suppression_is_the_closed_form_minimiser_and_the_qps_answer():
+    """rate_weight adds r/dt (u_k - u_{k-1})^2: the shortcut's minimiser, OSQP's and a dense solve agree."""
+    r = 1e-7
+    mpc = MPC(P, DT, MAX_FORCE, SampledRideWeights(acc=300.0), tolerance=1e-9, max_iter=200000, rate_weight=r)
+    plain = MPC(P, DT, MAX_FORCE, SampledRideWeights(acc=300.0), tolerance=1e-9, max_iter=200000)
+    n = mpc.horizon_steps
+    x = np.array([0.002, 0.02, 0.0002, 0.02])
+    for v_prev in (0.0, 0.03, -0.05):
+        sol, ok = mpc.solve(x, np.zeros(n), v_prev=v_prev)
+        assert ok
+        ref, ok_ref = mpc._solve_qp(x, np.zeros(n), False, None, v_prev)
+        assert ok_ref
+        np.testing.assert_allclose(mpc.planned_forces(sol), mpc.planned_forces(ref), atol=1e-5)
+    # Independent check: the plain QP's Hessian and gradient (from its unconstrained map) plus the rate term.
+    #   plain:  v* = -H^-1 F x  ->  with the rate term  v* = -(H + R D'D)^-1 (F x - R D' e0 v_prev).
+    sx, su, _ = plain._pred
+    m = plain.model
+    scale = np.diag([1.0] * 4 + [MAX_FORCE, 1.0])
+    md = scale @ m.md @ scale
+    hess = su[n].T @ plain.riccati @ su[n]
+    grad = su[n].T @ plain.riccati @ sx[n]
+    eye = np.eye(n)
+    for k in range(n):
+        zx = np.vstack([sx[k], np.zeros((2, 4))])
+        zu = np.vstack([su[k], eye[k], np.zeros(n)])
+        hess += zu.T @ md @ zu
+        grad += zu.T @ md @ zx
+    d = eye - np.eye(n, k=-1)
+    rr = r * MAX_FORCE**2 / DT
+    v_prev = 0.03
+    expect = -np.linalg.solve(hess + rr * d.T @ d, grad @ x - rr * d.T @ eye[0] * v_prev)
+    sol, _ = mpc.solve(x, np.zeros(n), v_prev=v_prev)
+    np.testing.assert_allclose(mpc.planned_forces(sol), expect, rtol=1e-6, atol=1e-9)
+    assert not np.allclose(expect, plain.planned_forces(plain.solve(x, np.zeros(n))[0]), atol=1e-4)  # it matters
+    # A very heavy rate weight holds the last force; 0 is the plain law.
+    stiff = MPC(P, DT, MAX_FORCE, SampledRideWeights(acc=300.0), rate_weight=1e3)
+    assert abs(stiff.first_move(stiff.solve(x, np.zeros(n), v_prev=0.2)[0]) - 0.2) < 1e-3
+    np.testing.assert_allclose(
+        MPC(P, DT, MAX_FORCE, rate_weight=0.0).solve(x, np.zeros(n), v_prev=0.2)[0][:n],
+        MPC(P, DT, MAX_FORCE).solve(x, np.zeros(n))[0][:n],
+    )
+    for bad in (-1.0, float("nan"), True, "1e-7"):
+        with pytest.raises(ValueError, match="rate_weight must be a finite number >= 0"):
+            MPC(P, DT, MAX_FORCE, rate_weight=bad)
+
+
+def test_move_suppression_remembers_the_applied_force_per_env_and_forgets_it_at_episode_start():
+    env = gym.make("QuarterCarActive-v0", episode_seconds=0.5)
+    mpc = MPC.from_env(env, rate_weight=1e-6)
+    obs = np.tile(np.array([0.01, 0.1, 0.001, 0.1], dtype=np.float32), (2, 1))
+    a0, s = mpc.predict(obs)
+    assert np.allclose(s[:, -1], a0[:, 0])  # the last column is the force applied, normalised
+    a1, _ = mpc.predict(obs, s, episode_start=np.array([True, False]))
+    np.testing.assert_allclose(a1[0], a0[0], rtol=1e-6)  # a new episode starts from zero force, as the first call
+    assert abs(a1[1, 0] - a0[1, 0]) > 1e-4  # the other car remembers its force: the penalty pulls towards it
+    plain = MPC.from_env(env)
+    b0, t = plain.predict(obs)
+    b1, _ = plain.predict(obs, t, episode_start=np.array([True, False]))
+    np.testing.assert_allclose(b1, b0, rtol=1e-6)  # without the term the same observation gives the same force
+
+
 def test_mpc_respects_the_force_limit_and_its_soft_travel_bound_when_feasible():
     mpc = MPC(P, DT, MAX_FORCE, SampledRideWeights(acc=3000.0), rsd_limit=0.3, tolerance=1e-6, max_iter=100000)
     dl = DLQR(P, DT, MAX_FORCE, SampledRideWeights(acc=3000.0))

@@ -128,6 +128,13 @@ def test_control_fronts_scores_a_law_through_the_low_pass(benchmark_script, caps
     assert raw[1].split()[-1] == "rate"  # the last column is the force rate
     rate_raw, rate_smooth = float(raw[-1].split()[-1]), float(smooth[-1].split()[-1])
     assert rate_smooth < 0.8 * rate_raw
+    # --rate-weight puts the penalty in the MPC's cost instead: the force rate falls too.
+    fronts.main([*argv, "--rate-weight", "1e-7"])
+    moved = capsys.readouterr().out.strip().splitlines()
+    assert "rate weight 1e-07" in moved[0] and float(moved[-1].split()[-1]) < 0.8 * rate_raw
+    with pytest.raises(SystemExit):
+        fronts.main(["--family", "dlqr", "--rate-weight", "1e-7"])
+    assert "--rate-weight is an MPC option (mpc, mpc-preview), not dlqr's" in capsys.readouterr().err
 
 
 def test_control_fronts_robustness_runs_the_member_in_the_suite(benchmark_script, capsys) -> None:
