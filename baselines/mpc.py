@@ -3,6 +3,7 @@
 At every step the controller solves, for the ``N`` periods ahead,
 
     min  sum_{k<N} [x_k; u_k; w_k]^T M_d [x_k; u_k; w_k] + x_N^T P x_N + slack penalty
+         (+ sum_{k<N} r_rate / dt (u_k - u_{k-1})^2 with ``rate_weight`` r_rate > 0)
     s.t. x_{k+1} = A_d x_k + B_d u_k + E_d w_k,   |u_k| <= max_force,
          |RSD(x_k)| <= rsd_limit + e,   |RTF(x_k)| <= rtf_limit + e,   k = 1..N,
 
@@ -17,7 +18,8 @@ model predictive control", 2000), so every step has a solution; the force limit 
 
 The QP is condensed (the states eliminated; ``N`` forces and one slack per
 limit) and set up once. Each step first takes the unconstrained minimiser of
-the forces, a precomputed linear map of the state and the forecast: if it keeps
+the forces, a precomputed linear map of the state and the forecast (and of the
+law's last force, with move suppression): if it keeps
 every limit (forces, travel, tire) it is the QP's exact solution (the KKT
 conditions hold with only ``e >= 0`` active), and OSQP is not called. Otherwise
 OSQP solves the QP, its linear term and bounds updated, warm-started from the
@@ -91,8 +93,9 @@ class MPC(DLQR):
             exact solution there); False: OSQP solves every step (for comparisons).
         rate_weight: ``r_rate`` (N^-2 s^2 >= 0) of a move-suppression term ``r_rate * integral of
             u'^2 dt``, taken as ``r_rate / dt * (u_k - u_{k-1})^2`` per period over the horizon,
-            ``u_{-1}`` the force the law applied last (0 at an episode start). 0: none, the
-            first move is dlqr's where no limit binds. The terminal cost does not see it.
+            ``u_{-1}`` the law's own last output, clipped (0 at an episode start; a filter after
+            the law does not change it). 0: none, the first move is dlqr's where no limit
+            binds. The terminal cost does not see it.
 
     Attributes:
         fallbacks: Steps on which OSQP returned no solution and the dlqr law was applied.
@@ -209,13 +212,15 @@ class MPC(DLQR):
             h += zu.T @ md @ zu
             fx += zu.T @ md @ zx
             fw += zu.T @ md @ zw
+        # The QP's scale, from the ride cost alone: the slack weights and OSQP's tolerances then mean the same
+        # with and without the move-suppression term.
+        c = 1.0 / np.mean(np.diag(h))
         # Move suppression: r (D v - e_0 v_prev)^T (D v - e_0 v_prev), D the first differences of v_0 .. v_{N-1}.
         r_move = self.rate_weight * self.max_force**2 / self.dt
         diff = eye - np.eye(n, k=-1)
         h += r_move * diff.T @ diff
         fp = -r_move * diff.T @ eye[0]
-        # OSQP minimises 1/2 z^T P z + q^T z: P = 2 h, q = 2 (fx x0 + fw w); scaled to a unit mean diagonal.
-        c = 1.0 / np.mean(np.diag(h))
+        # OSQP minimises 1/2 z^T P z + q^T z: P = 2 h, q = 2 (fx x0 + fw w + fp v_prev), scaled by c.
         self._fx, self._fw, self._fp = 2.0 * c * fx, 2.0 * c * fw, 2.0 * c * fp
         # The unconstrained minimiser v* = -h^-1 (fx x0 + fw w + fp v_prev) and, for the limit check, the soft rows.
         self._vx, self._vw = -np.linalg.solve(h, fx), -np.linalg.solve(h, fw)
@@ -396,9 +401,10 @@ class MPC(DLQR):
         return lambda env: cls.from_env(env, weights=weights)
 
     def __repr__(self) -> str:
+        rate = f", rate_weight={self.rate_weight:g}" if self.rate_weight else ""
         return (
             f"{type(self).__name__}(dt={self.dt}, max_force={self.max_force}, horizon={self.horizon}, "
-            f"weights={self.weights})"
+            f"weights={self.weights}{rate})"
         )
 
 

@@ -98,7 +98,9 @@ def family(
     if name != "lqr" and name not in CONTROLLERS:
         raise ValueError(f"unknown family {name!r}; allowed: {', '.join(sorted({'lqr', *CONTROLLERS}))}")
     if rate_weight is not None and not (name in CONTROLLERS and issubclass(CONTROLLERS[name], MPC)):
-        raise ValueError(f"--rate-weight is an MPC option (mpc, mpc-preview), not {name}'s")
+        raise ValueError(
+            f"--rate-weight is an option of the MPC families (mpc, mpc-preview, mpc-preview-smooth), not {name}'s"
+        )
     if name == "lqr":
         return (lambda q1: lambda env: LQR.from_env(env, weights=RideWeights(acc=q1))), LQR_VALUES
     cls = CONTROLLERS[name]
@@ -171,7 +173,7 @@ def main(argv: list[str] | None = None) -> None:
         "--rate-weight",
         type=float,
         default=None,
-        help="mpc, mpc-preview: the move-suppression weight r_rate, N^-2 s^2 (baselines.mpc.MPC's rate_weight)",
+        help="the MPC families: the move-suppression weight r_rate, N^-2 s^2 (baselines.mpc.MPC's rate_weight)",
     )
     parser.add_argument(
         "--robustness",
@@ -183,6 +185,8 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     if args.robustness < 0:
         parser.error(f"--robustness must be >= 0 episodes, got {args.robustness}")
+    if args.exact_preview is not None and args.rate_weight is not None:
+        parser.error("--exact-preview builds mpc-preview with its default settings: it does not take --rate-weight")
     env_kwargs = json.loads(args.env_kwargs)
     weights = json.loads(args.weights)
     for key in ("road", "speed"):

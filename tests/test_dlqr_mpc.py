@@ -182,27 +182,29 @@ def test_move_suppression_is_the_closed_form_minimiser_and_the_qps_answer():
         ref, ok_ref = mpc._solve_qp(x, np.zeros(n), False, None, v_prev)
         assert ok_ref
         np.testing.assert_allclose(mpc.planned_forces(sol), mpc.planned_forces(ref), atol=1e-5)
-    # Independent check: the plain QP's Hessian and gradient (from its unconstrained map) plus the rate term.
-    #   plain:  v* = -H^-1 F x  ->  with the rate term  v* = -(H + R D'D)^-1 (F x - R D' e0 v_prev).
-    sx, su, _ = plain._pred
-    m = plain.model
-    scale = np.diag([1.0] * 4 + [MAX_FORCE, 1.0])
-    md = scale @ m.md @ scale
-    hess = su[n].T @ plain.riccati @ su[n]
-    grad = su[n].T @ plain.riccati @ sx[n]
-    eye = np.eye(n)
-    for k in range(n):
-        zx = np.vstack([sx[k], np.zeros((2, 4))])
-        zu = np.vstack([su[k], eye[k], np.zeros(n)])
-        hess += zu.T @ md @ zu
-        grad += zu.T @ md @ zx
-    d = eye - np.eye(n, k=-1)
-    rr = r * MAX_FORCE**2 / DT
+    assert mpc.qp_solves == 0  # the shortcut answered every solve above (_solve_qp, called directly, is OSQP)
+    # Independent check: the cost written out by simulating the model forward, in newtons, its gradient at the
+    # shortcut's forces by central differences (exact for a quadratic): zero at the minimiser.
+    m = mpc.model
     v_prev = 0.03
-    expect = -np.linalg.solve(hess + rr * d.T @ d, grad @ x - rr * d.T @ eye[0] * v_prev)
+
+    def cost(v: np.ndarray) -> float:
+        xk, total, u_last = x.copy(), 0.0, v_prev * MAX_FORCE
+        for k in range(n):
+            u = v[k] * MAX_FORCE
+            z = np.concatenate([xk, [u, 0.0]])
+            total += z @ m.md @ z + r / DT * (u - u_last) ** 2
+            xk, u_last = m.ad @ xk + m.bd[:, 0] * u, u
+        return total + xk @ mpc.riccati @ xk
+
+    def gradient(v: np.ndarray, step: float = 1e-4) -> np.ndarray:
+        return np.array([(cost(v + step * e) - cost(v - step * e)) / (2 * step) for e in np.eye(n)])
+
     sol, _ = mpc.solve(x, np.zeros(n), v_prev=v_prev)
-    np.testing.assert_allclose(mpc.planned_forces(sol), expect, rtol=1e-6, atol=1e-9)
-    assert not np.allclose(expect, plain.planned_forces(plain.solve(x, np.zeros(n))[0]), atol=1e-4)  # it matters
+    v_star = mpc.planned_forces(sol)
+    assert np.max(np.abs(gradient(v_star))) < 1e-6 * np.max(np.abs(gradient(np.zeros(n))))
+    plain_star = plain.planned_forces(plain.solve(x, np.zeros(n))[0])
+    assert np.max(np.abs(gradient(plain_star))) > 1e-3 * np.max(np.abs(gradient(np.zeros(n))))  # the term matters
     # A very heavy rate weight holds the last force; 0 is the plain law.
     stiff = MPC(P, DT, MAX_FORCE, SampledRideWeights(acc=300.0), rate_weight=1e3)
     assert abs(stiff.first_move(stiff.solve(x, np.zeros(n), v_prev=0.2)[0]) - 0.2) < 1e-3
@@ -275,6 +277,11 @@ def test_mpc_falls_back_to_the_saturated_dlqr_law_and_counts_it():
     assert mpc.fallbacks == 1
     x_rel = mpc.relative_state(x[None, :])[0]  # known-road filter: the tire deflection taken as 0
     assert action[0] == pytest.approx(np.clip(-(x_rel @ mpc.gain_relative) / MAX_FORCE, -1, 1), rel=1e-5)
+    # With move suppression the fallback's force is the one remembered, and no solution is kept to warm-start from.
+    suppressed = MPC(P, DT, MAX_FORCE, max_iter=1, osqp_settings={"check_termination": 1}, rate_weight=1e-7)
+    action, state = suppressed.predict(x.astype(np.float32))
+    assert suppressed.fallbacks == 1 and state[0, 0] == 0.0
+    assert state[0, -1] == pytest.approx(float(action[0]), rel=1e-6)
 
 
 # --------------------------------------------------------------------------- #

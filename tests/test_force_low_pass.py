@@ -134,7 +134,9 @@ def test_control_fronts_scores_a_law_through_the_low_pass(benchmark_script, caps
     assert "rate weight 1e-07" in moved[0] and float(moved[-1].split()[-1]) < 0.8 * rate_raw
     with pytest.raises(SystemExit):
         fronts.main(["--family", "dlqr", "--rate-weight", "1e-7"])
-    assert "--rate-weight is an MPC option (mpc, mpc-preview), not dlqr's" in capsys.readouterr().err
+    assert "--rate-weight is an option of the MPC families (mpc, mpc-preview, mpc-preview-smooth), not dlqr's" in (
+        capsys.readouterr().err
+    )
 
 
 def test_control_fronts_robustness_runs_the_member_in_the_suite(benchmark_script, capsys) -> None:
@@ -185,16 +187,19 @@ def test_mpc_preview_smooth_is_the_tire_aware_preview_law_through_the_low_pass()
         MPCPreviewSmooth.from_env(free)
 
 
-def test_mpc_preview_smooth_keeps_the_mpcs_warm_start_and_each_cars_filter_in_a_batch() -> None:
-    """With OSQP solving every step, the sliced state must carry the MPC's warm start; per-car episode starts."""
+@pytest.mark.parametrize("rate_weight", [0.0, 1e-7])
+def test_mpc_preview_smooth_keeps_the_mpcs_warm_start_and_each_cars_filter_in_a_batch(rate_weight: float) -> None:
+    """With OSQP solving every step, the sliced state must carry the MPC's warm start (and, with move
+    suppression, its last force); per-car episode starts."""
     import gymnasium as gym
 
     from baselines import MPCPreviewSmooth
     from baselines.mpc import SMOOTH_WEIGHTS
 
     env = gym.make("QuarterCarActive-v0", filter="road_preview", preview_seconds=0.5, episode_seconds=1.0)
-    smooth = MPCPreviewSmooth.from_env(env, unconstrained_first=False)
-    inner = CONTROLLERS["mpc-preview"].from_env(env, weights=SMOOTH_WEIGHTS, unconstrained_first=False)
+    kw = {"unconstrained_first": False, "rate_weight": rate_weight}
+    smooth = MPCPreviewSmooth.from_env(env, **kw)
+    inner = CONTROLLERS["mpc-preview"].from_env(env, weights=SMOOTH_WEIGHTS, **kw)
     wrapped = ForceLowPass(inner, 15.0, 0.01)
     obs = []
     for seed in (5, 6):
