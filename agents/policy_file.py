@@ -160,6 +160,11 @@ def policy_kwargs_from_json(policy_kwargs: Any) -> dict[str, Any]:
     return out
 
 
+# What the algorithm's constructor adds to policy_kwargs before it builds the policy (SB3's DDPG is TD3 with
+# one critic: ``DDPG.__init__`` sets ``n_critics=1`` unless given), so that the saved weights fit.
+ALGO_POLICY_DEFAULTS: dict[str, dict[str, Any]] = {"ddpg": {"n_critics": 1}}
+
+
 def build_policy(
     algo: str, policy: str, policy_kwargs: Any, n_features: int, state_dict: dict[str, Any], device: str = "cpu"
 ) -> Any:
@@ -175,7 +180,8 @@ def build_policy(
     obs_space = spaces.Box(-np.inf, np.inf, shape=(int(n_features),), dtype=np.float32)
     action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
     try:
-        net = aliases[policy](obs_space, action_space, lambda _: 0.0, **policy_kwargs_from_json(policy_kwargs))
+        kwargs = {**ALGO_POLICY_DEFAULTS.get(algo, {}), **policy_kwargs_from_json(policy_kwargs)}
+        net = aliases[policy](obs_space, action_space, lambda _: 0.0, **kwargs)
         net.load_state_dict(state_dict, strict=True)
     except (TypeError, RuntimeError, KeyError) as exc:
         raise ValueError(f"the weights do not fit a {algo} {policy} with policy_kwargs {policy_kwargs}: {exc}") from exc

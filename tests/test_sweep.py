@@ -340,7 +340,8 @@ def test_killed_sweep_resumes_running_only_the_unfinished_trial(tmp_path: Path) 
 
 @pytest.mark.slow
 def test_a_failing_trial_is_reported_with_its_error_and_the_others_finish(tmp_path: Path) -> None:
-    args = [*SMALL[:3], "0", *SMALL[4:], "-p", 'policy_kwargs={"net_arch": [32]},{"activation_fn": "nonsense"}']
+    # A value the sweep's checks pass (they do not build the model) and SB3 refuses when train.py builds it.
+    args = [*SMALL[:3], "0", *SMALL[4:], "-p", 'ent_coef="auto","auto_bogus"']
     proc = run_sweep([*args, "--out", str(tmp_path)])
     assert proc.returncode == 1
     good = json.loads((tmp_path / "trials" / "sac-c00-s0" / "result.json").read_text())

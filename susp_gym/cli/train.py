@@ -650,7 +650,7 @@ def build_model(cfg: TrainConfig, run_dir: Path, resume: bool) -> Any:
     try:
         tb = str(run_dir / "tb")
         model = cls(policy, venv, seed=cfg.seed, device=cfg.device, tensorboard_log=tb, verbose=0, **kw)
-    except (TypeError, ValueError, AssertionError) as exc:  # SB3's own checks of its arguments
+    except (TypeError, ValueError, AssertionError, RuntimeError) as exc:  # SB3's and torch's checks (a layer < 1)
         raise ValueError(f"the hyperparameters do not make a {cfg.algo} model: {exc}") from exc
     # SB3's set_random_seed re-seeds the env with the model's seed (env i: cfg.seed + i), which would put
     # runs s and s + 1 on 7 of the same 8 streams and on the scoring seeds: restore the run's own seeds.
