@@ -65,6 +65,8 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
+from baselines.base import low_pass_gain, low_pass_step  # the one filter (baselines.ForceLowPass uses it too)
+
 # Scales, each about the passive car's peak of that quantity on the paper road
 # (measured: |z_s| 0.11 m, |z_s'| 0.15 m/s), rounded; x_r = 0.15 m is Table 1.
 FEATURE_SCALE = np.array([0.1, 0.2, 0.15, 0.5])
@@ -233,8 +235,6 @@ class MemorySpec:
         """``g = 1 - exp(-2 pi f dt)`` of the action filter; 1.0 (the raw action applied) without one."""
         if self.action_filter_hz is None:
             return 1.0
-        from baselines.base import low_pass_gain  # the one definition (baselines.ForceLowPass uses it too)
-
         return low_pass_gain(self.action_filter_hz, self.dt)
 
     def n_inputs(self, kind: str = DEFAULT_FEATURES) -> int:
@@ -451,7 +451,6 @@ class AgentMemory:
         if self.spec.action_filter_hz is None:
             applied = raw
         else:
-            prev = self.action.astype(np.float64)
-            applied = (prev + self.gain * (raw - prev)).astype(np.float32)
+            applied = low_pass_step(self.action.astype(np.float64), raw, self.gain).astype(np.float32)
         self.action = applied.copy()
         return applied

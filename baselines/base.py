@@ -86,6 +86,11 @@ class Controller:
     def from_env(cls, env: Any, **kwargs: Any) -> Controller:
         """Build from an env's public description: its nominal model, ``dt`` and ``max_force``."""
         base = env.unwrapped if hasattr(env, "unwrapped") else env
+        if cls.required_filter is not None and getattr(base, "filter", cls.required_filter) != cls.required_filter:
+            raise ValueError(
+                f"{cls.name} observes the {cls.required_filter!r} filter's estimate; the env's filter is "
+                f"{base.filter!r}: make it with filter={cls.required_filter!r}"
+            )
         controller = cls(base.nominal_params, base.dt, base.max_force, **kwargs)
         controller.set_filter_mode(getattr(base, "filter_mode", "known_road"))
         controller.set_preview(getattr(base, "preview_steps", 0))
@@ -179,6 +184,11 @@ def low_pass_gain(cutoff_hz: float, dt: float) -> float:
     return float(-np.expm1(-2.0 * np.pi * float(cutoff_hz) * float(dt)))
 
 
+def low_pass_step(last: np.ndarray, u: np.ndarray, gain: float) -> np.ndarray:
+    """One step of the first-order low-pass: ``a_k = a_{k-1} + g (u_k - a_{k-1})``, ``u_k`` clipped to [-1, 1]."""
+    return last + gain * (np.clip(u, -1.0, 1.0) - last)
+
+
 class ForceLowPass:
     """A policy whose actions pass a first-order low-pass filter before they reach the actuator.
 
@@ -214,11 +224,10 @@ class ForceLowPass:
         n = 1 if single else obs.shape[0]
         last, inner = (np.zeros((n, 1)), None) if state is None else state
         raw, inner = self.policy.predict(observation, inner, episode_start, deterministic)
-        raw = np.clip(np.asarray(raw, dtype=np.float64).reshape(n, 1), -1.0, 1.0)
         last = np.array(last, dtype=np.float64).reshape(n, 1)
         if episode_start is not None:
             last[np.asarray(episode_start, dtype=bool).reshape(-1)] = 0.0
-        applied = last + self.gain * (raw - last)
+        applied = low_pass_step(last, np.asarray(raw, dtype=np.float64).reshape(n, 1), self.gain)
         action = applied.astype(np.float32)
         return (action[0] if single else action), (applied, inner)
 

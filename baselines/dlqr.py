@@ -57,7 +57,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -345,11 +345,13 @@ class DLQR(Controller):
     # Soft to stiff on the paper road: peak RSD from about 0.10 to 0.37 (docs/CONTROL.md).
     front_values = (3.0, 10.0, 30.0, 100.0, 300.0, 1000.0, 3000.0, 10000.0)
     body_height_feedback = True  # False: the 4-state law in both modes (MPC, whose prediction is 4-state)
+    default_weights = DEFAULT_WEIGHTS  # the weights when none are given; the front varies their acc
 
     def __init__(
-        self, params: QuarterCarParams, dt: float, max_force: float, weights: SampledRideWeights = DEFAULT_WEIGHTS
+        self, params: QuarterCarParams, dt: float, max_force: float, weights: SampledRideWeights | None = None
     ) -> None:
         super().__init__(params, dt, max_force)
+        weights = self.default_weights if weights is None else weights
         if not isinstance(weights, SampledRideWeights):
             raise ValueError(f"weights must be a SampledRideWeights, got {type(weights).__name__}")
         self.weights = weights
@@ -404,8 +406,8 @@ class DLQR(Controller):
 
     @classmethod
     def front_member(cls, value: float) -> Callable[[Any], Controller]:
-        """The family member with acceleration weight ``value`` (the other weights at their defaults)."""
-        weights = SampledRideWeights(acc=value)
+        """The family member with acceleration weight ``value`` (the class's other default weights kept)."""
+        weights = replace(cls.default_weights, acc=value)
         return lambda env: cls.from_env(env, weights=weights)
 
     def force(self, obs: np.ndarray, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -45,15 +45,13 @@ not used: the prediction is the 4-state model, in both modes.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from dataclasses import replace
 from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
 
-from baselines.base import Controller, low_pass_gain
-from baselines.dlqr import DEFAULT_WEIGHTS, DLQR, SampledRideWeights
+from baselines.base import low_pass_gain, low_pass_step
+from baselines.dlqr import DLQR, SampledRideWeights
 from susp_gym.params import QuarterCarParams
 
 DEFAULT_HORIZON = 0.3  # s: 30 periods at 100 Hz; the Riccati terminal cost carries the cost beyond it, and a
@@ -117,7 +115,7 @@ class MPC(DLQR):
         params: QuarterCarParams,
         dt: float,
         max_force: float,
-        weights: SampledRideWeights = DEFAULT_WEIGHTS,
+        weights: SampledRideWeights | None = None,
         horizon: float = DEFAULT_HORIZON,
         rsd_limit: float = DEFAULT_RSD_LIMIT,
         rtf_limit: float = DEFAULT_RTF_LIMIT,
@@ -394,12 +392,6 @@ class MPC(DLQR):
     def force_preview(self, obs: np.ndarray, preview: np.ndarray, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return self._control(obs, preview, state)
 
-    @classmethod
-    def front_member(cls, value: float) -> Callable[[Any], Controller]:
-        """The family member with acceleration weight ``value`` (the other settings at their defaults)."""
-        weights = SampledRideWeights(acc=value)
-        return lambda env: cls.from_env(env, weights=weights)
-
     def __repr__(self) -> str:
         rate = f", rate_weight={self.rate_weight:g}" if self.rate_weight else ""
         return (
@@ -418,13 +410,13 @@ class MPCPreview(MPC):
     """
 
     name = "mpc-preview"
+    default_weights = DEFAULT_PREVIEW_WEIGHTS
     requires_preview = True  # evaluate.py adds a 0.5 s preview to an env without one (observation_options)
 
     def __init__(self, params: QuarterCarParams, dt: float, max_force: float, **kwargs: Any) -> None:
         if not kwargs.pop("preview", True):
             raise ValueError("mpc-preview always uses the preview; use mpc without it")
         kwargs.setdefault("horizon", DEFAULT_PREVIEW_HORIZON)
-        kwargs.setdefault("weights", DEFAULT_PREVIEW_WEIGHTS)
         super().__init__(params, dt, max_force, preview=True, **kwargs)
 
 
@@ -451,22 +443,11 @@ class MPCPreviewSmooth(MPCPreview):
     filter_modes = ("road_free",)  # the road-preview filter's estimate is the relative state
     filter_mode = "road_free"
     filters_force = True
-
-    @classmethod
-    def from_env(cls, env: Any, **kwargs: Any) -> Controller:
-        """:meth:`Controller.from_env`, on an env with the road-preview filter only (another raises ``ValueError``)."""
-        base = env.unwrapped if hasattr(env, "unwrapped") else env
-        if getattr(base, "filter", cls.required_filter) != cls.required_filter:
-            raise ValueError(
-                f"{cls.name} observes the {cls.required_filter!r} filter's estimate; the env's filter is "
-                f"{base.filter!r}: make it with filter={cls.required_filter!r}"
-            )
-        return super().from_env(env, **kwargs)
+    default_weights = SMOOTH_WEIGHTS
 
     def __init__(
         self, params: QuarterCarParams, dt: float, max_force: float, cutoff_hz: float = SMOOTH_CUTOFF_HZ, **kwargs: Any
     ) -> None:
-        kwargs.setdefault("weights", SMOOTH_WEIGHTS)
         super().__init__(params, dt, max_force, **kwargs)
         self.cutoff_hz = float(cutoff_hz)
         self.gain = low_pass_gain(cutoff_hz, self.dt)
@@ -474,15 +455,8 @@ class MPCPreviewSmooth(MPCPreview):
 
     def force_preview(self, obs: np.ndarray, preview: np.ndarray, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         u, inner = super().force_preview(obs, preview, state[:, :-1])
-        last = state[:, -1]
-        applied = last + self.gain * (np.clip(np.asarray(u, dtype=np.float64) / self.max_force, -1.0, 1.0) - last)
+        applied = low_pass_step(state[:, -1], np.asarray(u, dtype=np.float64) / self.max_force, self.gain)
         return applied * self.max_force, np.column_stack([inner, applied])
-
-    @classmethod
-    def front_member(cls, value: float) -> Callable[[Any], Controller]:
-        """The family member with acceleration weight ``value``, the tire weight and the low-pass kept."""
-        weights = replace(SMOOTH_WEIGHTS, acc=value)
-        return lambda env: cls.from_env(env, weights=weights)
 
     def __repr__(self) -> str:
         return f"{super().__repr__()[:-1]}, cutoff_hz={self.cutoff_hz:g})"

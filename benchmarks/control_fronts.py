@@ -41,7 +41,7 @@ import susp_gym  # noqa: F401  (registers the env)
 from baselines import CONTROLLERS, LQR, ForceLowPass, Passive
 from baselines.dlqr import SampledRideWeights
 from baselines.lqr import RideWeights
-from baselines.mpc import MPC, SMOOTH_WEIGHTS, MPCPreviewSmooth
+from baselines.mpc import MPC
 from susp_gym import core
 from susp_gym.evaluation import evaluate
 from susp_gym.kalman import to_relative
@@ -111,8 +111,7 @@ def family(
     extra = {} if rate_weight is None else {"rate_weight": rate_weight}
 
     def member(q1: float) -> Callable[[Any], Any]:
-        base = SMOOTH_WEIGHTS if issubclass(cls, MPCPreviewSmooth) else SampledRideWeights()  # the class default
-        w = replace(base, acc=q1, **weights)
+        w = replace(getattr(cls, "default_weights", SampledRideWeights()), acc=q1, **weights)
         return lambda env: cls.from_env(env, weights=w, **extra)
 
     return member, cls.front_values

@@ -34,6 +34,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from susp_gym.metrics import SELECT_BY
 from susp_gym.validation import parse_json_object
 
 FIGURES = ("failure_rate", "outside_limits", "rms_acc_completed", "rms_acc_common", "rms_ratio")
@@ -143,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument(
         "--select-by",
-        choices=("rms_acc", "rms_ratio"),
+        choices=SELECT_BY,
         default="rms_acc",
         help="the key's third term, as train.py --select-by (default rms_acc)",
     )

@@ -225,7 +225,6 @@ def check_residual(hp: dict[str, Any], env_kwargs: dict[str, Any] | None = None)
     the training env gives (``env_kwargs``): the road preview of ``mpc-preview``, the filter of ``mpc-preview-smooth``.
     """
     from agents.features import MemorySpec, residual_class
-    from susp_gym.envs.config import EnvConfig
 
     spec = MemorySpec.from_json(hp)
     cls = residual_class(spec)
@@ -239,17 +238,23 @@ def check_residual(hp: dict[str, Any], env_kwargs: dict[str, Any] | None = None)
         )
     if env_kwargs is None:
         return
-    env = EnvConfig.from_kwargs(dict(env_kwargs))
-    if getattr(cls, "requires_preview", False) and not env.preview_steps:
+    from susp_gym.cli.evaluate import observation_options  # what evaluate.py would add to the env for the law
+    from susp_gym.envs.config import EnvConfig
+
+    try:
+        need = observation_options(cls.name, env_kwargs)
+    except ValueError as exc:
+        raise ValueError(f"-p residual={cls.name}: {exc}") from None
+    if "preview_seconds" in need:
         raise ValueError(
             f"-p residual={cls.name}: the base law needs the road preview; give preview_seconds > 0 "
             "(e.g. 0.5) in --env-kwargs"
         )
-    required = getattr(cls, "required_filter", None)
-    if required is not None and env.filter != required:
+    if "filter" in need:
+        got = EnvConfig.from_kwargs(dict(env_kwargs)).filter
         raise ValueError(
-            f"-p residual={cls.name}: the base law observes the {required!r} filter's estimate; give "
-            f'"filter": "{required}" in --env-kwargs (got {env.filter!r})'
+            f"-p residual={cls.name}: the base law observes the {need['filter']!r} filter's estimate; give "
+            f'"filter": "{need["filter"]}" in --env-kwargs (got {got!r})'
         )
 
 
