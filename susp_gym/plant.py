@@ -325,3 +325,28 @@ def simulate(
         acc[k] = integrate_period(x, forces[k], road, 2 * n_sub * k, n_sub, h, 0.0, 0.0, p, samples[k * n_sub :])
         states[k + 1] = x
     return (states, acc, samples) if fine else (states, acc)
+
+
+# Below this a road is all but flat; the reward's comfort unit is kept at least this large.
+PASSIVE_RMS_FLOOR = 0.01  # m/s^2
+
+
+def passive_rms_acc(params: QuarterCarParams, road: np.ndarray, n_periods: int, n_sub: int, h: float) -> float:
+    """RMS body acceleration of the passive car (no force, no process noise) over ``n_periods`` on ``road``.
+
+    Taken over the physics samples, as ``rms_acc`` is, before the first sample
+    where the suspension travel is used up (where the passive car's episode
+    ends, and where the printed damper may diverge); at least :data:`PASSIVE_RMS_FLOOR`.
+
+    Args:
+        params: The car.
+        road: Road heights every ``h / 2`` s, at least ``2 * n_sub * n_periods + 1`` samples.
+        n_periods: Control periods of the episode.
+        n_sub: Physics sub-steps per control period.
+        h: Physics step, s.
+    """
+    _, _, samples = simulate(params, road, np.zeros(n_periods), n_sub, h, fine=True)
+    acc, rsd = samples[:, F.body_acc], samples[:, F.rsd]
+    over = np.flatnonzero(~(np.abs(rsd) < 1.0) | ~np.isfinite(acc))
+    acc = acc[: over[0]] if over.size else acc
+    return max(float(np.sqrt(np.mean(np.square(acc)))), PASSIVE_RMS_FLOOR) if acc.size else PASSIVE_RMS_FLOOR

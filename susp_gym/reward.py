@@ -31,6 +31,11 @@ LIMIT_START = 0.7  # fraction of a limit where the barrier starts
 COST_CAP = 2.0
 
 # limit = 5: the barrier alone reaches COST_CAP at 89 % of a limit (see the module docstring).
+# reward_reference: the unit of the comfort term. None: A_REF. "passive": the passive car's RMS
+# body acceleration on the episode's own road and car, so that every road weighs alike (the
+# robustness suite's statistic is that ratio) and passive's mean comfort cost per step, before
+# the cap, is about w_acc.
+REWARD_REFERENCES: tuple[str, ...] = ("passive",)
 DEFAULT_REWARD_WEIGHTS = {"acc": 1.0, "rtf": 1.0, "force": 0.01, "limit": 5.0}
 WEIGHT_ORDER = ("acc", "rtf", "force", "limit")
 

@@ -642,6 +642,10 @@ MIX_EVENTS = (0, 3)  # events per episode, both ends included
 MIX_HEIGHT = (0.02, 0.12)  # m, height of a bump or depth of a pothole
 MIX_LENGTH = (0.5, 4.0)  # m, along the road
 MIX_POTHOLE_FRACTION = 0.5  # chance that an event is a pothole rather than a bump
+# How an event's length is drawn within ``length``: "uniform", or "log" (log-uniform: each
+# decade of length, a 1 m pothole to a 100 m dip, equally likely; lengths then span scales
+# without the longest crowding out the short ones).
+MIX_LENGTH_SCALES: tuple[str, ...] = ("uniform", "log")
 MAX_MIX_EVENTS = 50  # per episode; more is a rough track, not a road with events
 
 
@@ -667,7 +671,8 @@ class MixRoad(Road):
        with its ``fade_in``);
     4. a number of events, uniform over the integers of ``events``, and for each:
        a pothole with probability ``pothole_fraction`` (else a bump), a height
-       uniform in ``height``, a length uniform in ``length``, and the time the
+       uniform in ``height``, a length in ``length`` (uniform, or log-uniform
+       with ``length_scale="log"``), and the time the
        wheel reaches it, uniform over ``[fade_in, duration - length / speed]`` so
        that it lies whole after the fade-in. An event is the cosine of
        :class:`BumpRoad` added to the profile; events may overlap.
@@ -682,6 +687,8 @@ class MixRoad(Road):
         events: ``(low, high)`` number of events per road, integers.
         height: ``(low, high)`` height of a bump or depth of a pothole, m.
         length: ``(low, high)`` length of an event along the road, m.
+        length_scale: How the length is drawn in ``length``: ``"uniform"`` or ``"log"``
+            (log-uniform, for lengths that span several scales).
         pothole_fraction: Probability that an event is a pothole, in [0, 1].
         method: The ISO 8608 generator, ``"sinusoids"`` or ``"filtered_noise"``.
         fade_in: Fade-in of the ISO profile, s; events start after it.
@@ -698,6 +705,7 @@ class MixRoad(Road):
         events: Any = MIX_EVENTS,
         height: Any = MIX_HEIGHT,
         length: Any = MIX_LENGTH,
+        length_scale: str = "uniform",
         pothole_fraction: float = MIX_POTHOLE_FRACTION,
         method: str = "sinusoids",
         fade_in: float = DEFAULT_FADE_IN,
@@ -725,6 +733,9 @@ class MixRoad(Road):
         self.events_range = (int(events[0]), int(events[1]))
         self.height_range = _range("height", height, "m")
         self.length_range = _range("length", length, "m")
+        if length_scale not in MIX_LENGTH_SCALES:
+            raise ValueError(f"length_scale must be one of {list(MIX_LENGTH_SCALES)}, got {length_scale!r}")
+        self.length_scale = length_scale
         self.pothole_fraction = check_nonnegative("pothole_fraction", pothole_fraction, "(a probability)")
         if self.pothole_fraction > 1.0:
             raise ValueError(f"pothole_fraction must be a probability in [0, 1], got {pothole_fraction}")
@@ -768,7 +779,10 @@ class MixRoad(Road):
         for _ in range(n):
             sign = -1.0 if rng.random() < self.pothole_fraction else 1.0
             height = float(rng.uniform(*self.height_range))
-            length = float(rng.uniform(*self.length_range))
+            if self.length_scale == "log":
+                length = float(np.exp(rng.uniform(*np.log(self.length_range))))
+            else:
+                length = float(rng.uniform(*self.length_range))
             start = float(rng.uniform(self.fade_in, self.duration - length / speed))
             events.append((sign, height, length, start))
         self._events = np.array(events, dtype=np.float64).reshape(-1, 4)
@@ -817,6 +831,7 @@ class MixRoad(Road):
         return (
             f"MixRoad(duration={self.duration}, classes={self.classes}, speed={self.speed_range}, "
             f"events={self.events_range}, height={self.height_range}, length={self.length_range}, "
+            f"length_scale={self.length_scale!r}, "
             f"pothole_fraction={self.pothole_fraction}, method={self.method!r})"
         )
 
@@ -834,7 +849,7 @@ ROAD_OPTIONS: dict[str, tuple[str, ...]] = {
     "sine": ("amplitude", "frequency"),
     "array": ("dt", "name"),
     "csv": ("name",),
-    "mix": ("classes", "speed", "events", "height", "length", "pothole_fraction", "method", "fade_in"),
+    "mix": ("classes", "speed", "events", "height", "length", "length_scale", "pothole_fraction", "method", "fade_in"),
 }
 # Distributions of roads, a new one per reset, for training; not among the evaluation roads (ROAD_NAMES).
 TRAINING_ROADS: tuple[str, ...] = ("mix",)

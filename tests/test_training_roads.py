@@ -74,6 +74,48 @@ def test_draws_stay_in_the_declared_ranges():
             assert e["start"] + e["length"] / d["speed"] <= road.duration + 1e-12
 
 
+def _lengths(road: MixRoad, draws: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(draws):
+        road.reset(rng)
+        out += [e["length"] for e in road.draw_info()["events"]]
+    return np.array(out)
+
+
+def test_log_lengths_are_log_uniform_and_uniform_ones_are_not():
+    # Over lengths 1-100 m a log-uniform draw puts half the events below 10 m and a
+    # quarter below sqrt(10) m; a uniform one puts 9/99 below 10 m.
+    options = {"classes": ("A",), "events": (3, 3), "length": (1.0, 100.0)}
+    log = _lengths(MixRoad(length_scale="log", **options), 600, seed=5)
+    lin = _lengths(MixRoad(**options), 600, seed=5)
+    assert log.size == lin.size == 1800
+    assert log.min() >= 1.0 and log.max() <= 100.0
+    assert np.mean(log < 10.0) == pytest.approx(0.5, abs=0.04)  # 4 standard errors
+    assert np.mean(log < np.sqrt(10.0)) == pytest.approx(0.25, abs=0.04)
+    assert np.mean(np.log10(log)) == pytest.approx(1.0, abs=0.05)
+    assert np.mean(lin < 10.0) == pytest.approx(9 / 99, abs=0.03)
+    # The scale changes only the lengths: the same generator draws the same classes,
+    # speeds, counts and kinds, so a default road's draws are what they were.
+    a, b = MixRoad(length_scale="log", **options), MixRoad(**options)
+    a.reset(np.random.default_rng(9))
+    b.reset(np.random.default_rng(9))
+    da, db = a.draw_info(), b.draw_info()
+    assert (da["class"], da["speed"]) == (db["class"], db["speed"])
+    assert [e["kind"] for e in da["events"]] == [e["kind"] for e in db["events"]]
+    assert [e["height"] for e in da["events"]] == [e["height"] for e in db["events"]]
+
+
+def test_a_long_event_lies_whole_on_the_road():
+    env = make(road_options={"classes": ["A"], "events": [3, 3], "length": [50.0, 100.0], "length_scale": "log"})
+    for seed in range(10):
+        _, info = env.reset(seed=seed)
+        d = info["road_draw"]
+        for e in d["events"]:
+            assert 50.0 <= e["length"] <= 100.0
+            assert e["start"] >= 1.0 and e["start"] + e["length"] / d["speed"] <= 15.0 + 1e-12
+
+
 def test_an_event_is_on_the_road_where_it_says():
     road = MixRoad(classes=("A",), events=(1, 1), height=(0.1, 0.1), pothole_fraction=0.0)
     road.reset(np.random.default_rng(1))
@@ -148,6 +190,7 @@ def test_other_roads_report_no_draw():
         ({"events": (0, 100)}, "events must be a pair of integers"),
         ({"pothole_fraction": 1.5}, "pothole_fraction must be a probability"),
         ({"method": "fft"}, "method must be one of"),
+        ({"length_scale": "logarithmic"}, r"length_scale must be one of \['uniform', 'log'\]"),
         ({"length": (0.01, 0.01)}, "the shortest event"),
     ],
 )

@@ -17,9 +17,9 @@ import numpy as np
 from susp_gym import core
 from susp_gym.kalman import DEFAULT_ROAD_FREE_Q_FLOOR, DEFAULT_ROAD_VELOCITY_STD, preview_rate_std, road_free_q
 from susp_gym.params import DAMPER_FORMS, QuarterCarParams
-from susp_gym.plant import N_PARAMS
+from susp_gym.plant import N_PARAMS, passive_rms_acc
 from susp_gym.randomization import parse_ranges, sample_params
-from susp_gym.reward import WEIGHT_ORDER, weights_array
+from susp_gym.reward import A_REF, REWARD_REFERENCES, WEIGHT_ORDER, weights_array
 from susp_gym.road import DEFAULT_SPEED, MixRoad, build_road
 from susp_gym.sensors import DEFAULT_SENSOR_STD
 from susp_gym.validation import check_nonnegative, check_positive
@@ -91,6 +91,7 @@ class EnvConfig:
     terminate_on_travel: bool = True
     terminate_on_tire_lift: bool = False
     reward_weights: dict[str, float] | None = None
+    reward_reference: str | None = None
     preview_seconds: float = 0.0
     preview_std: float = DEFAULT_PREVIEW_STD
 
@@ -193,6 +194,11 @@ class EnvConfig:
         if self.actuator_rate_limit is not None:
             self.actuator_rate_limit = check_positive("actuator_rate_limit", self.actuator_rate_limit, "N/s")
         self.reward_weights_array = weights_array(self.reward_weights)
+        if self.reward_reference is not None and self.reward_reference not in REWARD_REFERENCES:
+            raise ValueError(
+                f"reward_reference must be None (the comfort term in units of A_REF) or one of "
+                f"{list(REWARD_REFERENCES)}, got {self.reward_reference!r}"
+            )
 
     def _check_preview(self) -> None:
         """Validate the preview options; ``preview_seconds`` becomes the rounded horizon ``preview_steps * dt``."""
@@ -289,6 +295,18 @@ class EnvConfig:
     def draw_params(self, rng: np.random.Generator) -> QuarterCarParams:
         """The plant's parameters for an episode: ``params``, or a draw from the ranges when randomising."""
         return sample_params(self.params, self.param_ranges, rng)
+
+    def pack_episode(self, cfg: np.ndarray, road: np.ndarray, params: QuarterCarParams) -> None:
+        """Write what an episode drew into a packed configuration: the plant's parameters and the reward's unit.
+
+        With ``reward_reference="passive"`` the comfort weight is rescaled so that the
+        term reads ``w_acc (z_s'' / a_p)^2``, ``a_p`` the passive car's RMS body
+        acceleration on this episode's road and car (:func:`susp_gym.plant.passive_rms_acc`).
+        """
+        self.pack_true_params(cfg, params)
+        if self.reward_reference == "passive":
+            a_p = passive_rms_acc(params, road, self.n_steps, self.n_sub, self.h)
+            cfg[core.C.reward_weights] = self.reward_weights_array[0] * (A_REF / a_p) ** 2
 
     @staticmethod
     def pack_true_params(cfg: np.ndarray, params: QuarterCarParams) -> None:

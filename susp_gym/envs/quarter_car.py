@@ -132,6 +132,11 @@ class QuarterCarActiveEnv(ControllerInterface, gym.Env):
     (eq. 23-24). The barrier ``b`` grows as |RSD| or |RTF| approach 1; with
     its weight 5 it alone reaches the cap at 89 % of a limit. The
     weights can be changed with ``reward_weights``; see :mod:`susp_gym.reward`.
+    With ``reward_reference="passive"`` the comfort term is ``w_acc (z_s''/a_p)^2``
+    instead, ``a_p`` the passive car's RMS body acceleration on the episode's
+    own road and car (no process noise; computed at reset): every road then
+    weighs alike, as in the robustness suite's ratio, and the passive car's
+    mean comfort cost per step, before the cap, is about ``w_acc`` on any road.
     The reward is for training; policies are scored by :mod:`susp_gym.metrics`.
 
     ## Starting State
@@ -234,6 +239,8 @@ class QuarterCarActiveEnv(ControllerInterface, gym.Env):
     | `terminate_on_travel` | `True`               | end the episode when |RSD| >= 1                                |
     | `terminate_on_tire_lift` | `False`           | end the episode when RTF >= 1, the wheel unloading (training)  |
     | `reward_weights`      | see Rewards          | dict with keys `acc`, `rtf`, `force`, `limit`                  |
+    | `reward_reference`    | `None`               | `"passive"`: the comfort term in units of the passive car's    |
+    |                       |                      | RMS on the episode's road and car; see Rewards                 |
     | `preview_seconds`     | `0.0` (off)          | road preview horizon, s (<= 10), rounded to whole `dt`s; see   |
     |                       |                      | Observation Space                                              |
     | `preview_std`         | `0.002`              | preview noise std per sample, m (a default chosen for the      |
@@ -290,7 +297,7 @@ class QuarterCarActiveEnv(ControllerInterface, gym.Env):
             self._preview.restart(self._car, [self.np_random])  # before the draws, as the batched env
         # Model mismatch: a new truth for the plant; the nominal block of the config never changes.
         self._road, self._true_params = draw_episode(self.config, self.np_random, self._fixed_road)
-        self.config.pack_true_params(self._cfg, self._true_params)
+        self.config.pack_episode(self._cfg, self._road, self._true_params)
         self._roads = self._road.reshape(1, -1)
         core.reset_kernel(self._st, self._zeros, self._zeros, self._p0)
         self._noise_j[0] = NOISE_BLOCK

@@ -251,7 +251,7 @@ class QuarterCarVectorEnv(ControllerInterface, VectorEnv):
             road, params = draw_episode(self.config, self._rngs[i], self._fixed_road)
             if self._fixed_road is None:
                 self._roads[i] = road
-            self.config.pack_true_params(self._cfg[i], params)
+            self.config.pack_episode(self._cfg[i], road, params)
             self._true_params[i] = params
             self._road_draws[i] = self.config.road.draw_info()
         self._noise_j[index] = NOISE_BLOCK
