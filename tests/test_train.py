@@ -741,3 +741,33 @@ def test_a_road_free_agent_records_its_filter_and_ships_only_onto_its_own_observ
     assert record["evaluation"]["env_kwargs"] == {"filter": "road_free", "episode_seconds": 1}
     assert record["select_by"] == "rms_acc"  # train.py's default, as the run's config.json says
     assert load_agent(trained / "free.zip").memory.filter == "road_free"
+
+
+def _rows(values, failed=()):
+    return [{"rms_acc": v, "failed": i in failed, "peak_rsd": 0.1, "peak_rtf": 0.1} for i, v in enumerate(values)]
+
+
+def test_the_one_standard_error_pick_is_the_earliest_model_within_one_se(benchmark_script) -> None:
+    """benchmarks/selection_episodes.py: the paired one-SE rule, and the per-class means, on analytic cases."""
+    se = benchmark_script("selection_episodes")
+    passive = _rows([1.0] * 6)
+    # Step 10k is lowest; 5k is 0.01 worse on every episode but one (SE 0.0017 < mean 0.0083): not within.
+    # 0k is worse by a mean of 0.002 with an SE of about 0.006: within one SE, and earliest.
+    best = [0.70, 0.72, 0.74, 0.76, 0.78, 0.80]
+    models = {
+        0: _rows([b + d for b, d in zip(best, [0.02, -0.02, 0.01, -0.01, 0.012, 0.0], strict=True)]),
+        5000: _rows([b + 0.01 for b in best[:5]] + [best[5]]),
+        10000: _rows(best),
+    }
+    assert se.one_se_pick(models, passive) == (10000, 0)
+    # Clearly worse (every episode by 0.02 or more): 0k is not within one SE, 10k is kept.
+    models[0] = _rows([b + 0.02 + 0.001 * i for i, b in enumerate(best)])
+    assert se.one_se_pick(models, passive) == (10000, 10000)
+    # A model that ends an episode early has another key's first term: never the pick.
+    models[0] = _rows(best, failed={2})
+    assert se.one_se_pick(models, passive) == (10000, 10000)
+    by_class = se.class_means(models[10000], models[5000], passive, ["A", "A", "B", "B", "C", "C"])
+    assert by_class["A"] == {"episodes": 2, "ratio": pytest.approx(0.71), "base_ratio": pytest.approx(0.72)}
+    assert by_class["C"]["base_ratio"] == pytest.approx(0.795)
+    by_class = se.class_means(models[10000], models[0], passive, ["A", "A", "B", "B", "C", "C"])
+    assert by_class["B"]["episodes"] == 1  # the episode the other model did not complete is left out
