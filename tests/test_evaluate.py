@@ -37,7 +37,8 @@ def test_policy_all_out_dir_writes_every_file(tmp_path, capsys):
     # 'all' is every policy: those whose observation needs a road preview drive the same env with one added.
     expected = evaluate.policy_names()
     seers = {n for n in expected if getattr(CONTROLLERS.get(n), "requires_preview", False)} | {"ppo-preview"}
-    assert {"ppo-preview-tire", "sac-preview-tire", "ppo-preview-smooth", "sac-preview-smooth"} <= set(expected)
+    shipped = {"ppo-preview-tire", "sac-preview-tire", "ppo-preview-smooth", "sac-preview-smooth", "sac-preview-5k"}
+    assert shipped <= set(expected)
     assert seers <= set(expected) and "mpc-preview" in seers
     for name in expected:
         if name in CONTROLLERS:
@@ -46,7 +47,8 @@ def test_policy_all_out_dir_writes_every_file(tmp_path, capsys):
     assert 'mpc-preview, ppo-preview: on the same road, car and noise seeds with {"preview_seconds": 0.5}' in printed
     assert 'ppo-preview-tire, sac-preview-tire: on the same road, car and noise seeds with {"filter"' in printed
     assert (
-        "mpc-preview-smooth, ppo-preview-smooth, sac-preview-smooth: on the same road, car and noise seeds with "
+        "mpc-preview-smooth, ppo-preview-smooth, sac-preview-5k, sac-preview-smooth: on the same road, car and noise "
+        "seeds with "
         '{"filter": "road_preview"' in printed
     )
 
@@ -56,7 +58,7 @@ def test_policy_all_out_dir_writes_every_file(tmp_path, capsys):
         added = {"preview_seconds": 0.5} if row["policy"] in seers else {}
         if row["policy"].endswith("-preview-tire"):  # the shipped agents trained on the road-free filter
             added = {"preview_seconds": 0.5, "filter": "road_free"}
-        if row["policy"].endswith("-preview-smooth"):  # the shipped agents trained on the road-preview filter
+        if row["policy"].endswith(("-preview-smooth", "-preview-5k")):  # trained on the road-preview filter
             added = {"preview_seconds": 0.5, "filter": "road_preview"}
         assert row["env_kwargs"] == {"episode_seconds": 2.0, **added}, row["policy"]
     for row in rows:
@@ -213,7 +215,7 @@ def test_all_leaves_out_what_needs_a_missing_package_and_a_named_one_says_what_t
     names = evaluate.parse_policies("all", {})
     # mpc's QP, and the agents whose base law is an MPC, need osqp; the dlqr-based agents do not.
     needs_osqp = {"mpc", "mpc-preview", "mpc-preview-smooth", "ppo-preview-tire", "sac-preview-tire"}
-    assert not (needs_osqp | {"ppo-preview-smooth", "sac-preview-smooth"}) & set(names)
+    assert not (needs_osqp | {"ppo-preview-smooth", "sac-preview-smooth", "sac-preview-5k"}) & set(names)
     assert {"dlqr", "ppo-preview", "ppo-residual"} <= set(names)
     assert "note: skipping ppo-preview-tire: needs osqp" in capsys.readouterr().err
     with pytest.raises(SystemExit):
