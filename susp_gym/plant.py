@@ -327,16 +327,21 @@ def simulate(
     return (states, acc, samples) if fine else (states, acc)
 
 
-# Below this a road is all but flat; the reward's comfort unit is kept at least this large.
+# Below this a road is all but flat; the reward's comfort unit is kept at least this large
+# (an engineering choice, far below any road scored here: passive on the paper road has 0.23).
 PASSIVE_RMS_FLOOR = 0.01  # m/s^2
 
 
-def passive_rms_acc(params: QuarterCarParams, road: np.ndarray, n_periods: int, n_sub: int, h: float) -> float:
+def passive_rms_acc(
+    params: QuarterCarParams, road: np.ndarray, n_periods: int, n_sub: int, h: float
+) -> float | None:
     """RMS body acceleration of the passive car (no force, no process noise) over ``n_periods`` on ``road``.
 
-    Taken over the physics samples, as ``rms_acc`` is, before the first sample
-    where the suspension travel is used up (where the passive car's episode
-    ends, and where the printed damper may diverge); at least :data:`PASSIVE_RMS_FLOOR`.
+    Taken over the physics samples, as ``rms_acc`` is; at least :data:`PASSIVE_RMS_FLOOR`.
+    ``None`` where the passive car does not complete the road (its travel used up, or
+    the state no longer finite): there its RMS is no unit of comfort, since with the
+    printed damper the acceleration grows by orders of magnitude before the travel
+    runs out, and the robustness suite's ratio leaves such episodes out too.
 
     Args:
         params: The car.
@@ -347,6 +352,6 @@ def passive_rms_acc(params: QuarterCarParams, road: np.ndarray, n_periods: int, 
     """
     _, _, samples = simulate(params, road, np.zeros(n_periods), n_sub, h, fine=True)
     acc, rsd = samples[:, F.body_acc], samples[:, F.rsd]
-    over = np.flatnonzero(~(np.abs(rsd) < 1.0) | ~np.isfinite(acc))
-    acc = acc[: over[0]] if over.size else acc
-    return max(float(np.sqrt(np.mean(np.square(acc)))), PASSIVE_RMS_FLOOR) if acc.size else PASSIVE_RMS_FLOOR
+    if not (np.all(np.abs(rsd) < 1.0) and np.all(np.isfinite(acc))):
+        return None
+    return max(float(np.sqrt(np.mean(np.square(acc)))), PASSIVE_RMS_FLOOR)

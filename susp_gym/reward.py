@@ -4,6 +4,9 @@
            + w_limit [b(|RSD|) + b(|RTF|)],    b(z) = max(0, (z - LIMIT_START) / (1 - LIMIT_START))^2
     reward = 1 - min(cost, COST_CAP)
 
+With ``reward_reference="passive"`` (an env option) ``A_REF`` is replaced by the
+passive car's RMS body acceleration on the episode's own road and car.
+
 The constant 1 makes staying alive worth something, so an agent never gains by
 ending the episode at the travel limit; the cap bounds the reward to
 [1 - COST_CAP, 1]. The barrier ``b`` is zero below 70 % of a limit and reaches
@@ -30,12 +33,12 @@ RTF_REF = 0.25  # dimensionless: dynamic tire load a quarter of the static load
 LIMIT_START = 0.7  # fraction of a limit where the barrier starts
 COST_CAP = 2.0
 
-# limit = 5: the barrier alone reaches COST_CAP at 89 % of a limit (see the module docstring).
 # reward_reference: the unit of the comfort term. None: A_REF. "passive": the passive car's RMS
 # body acceleration on the episode's own road and car, so that every road weighs alike (the
 # robustness suite's statistic is that ratio) and passive's mean comfort cost per step, before
-# the cap, is about w_acc.
+# the cap, is about w_acc; A_REF again on a road the passive car does not complete.
 REWARD_REFERENCES: tuple[str, ...] = ("passive",)
+# limit = 5: the barrier alone reaches COST_CAP at 89 % of a limit (see the module docstring).
 DEFAULT_REWARD_WEIGHTS = {"acc": 1.0, "rtf": 1.0, "force": 0.01, "limit": 5.0}
 WEIGHT_ORDER = ("acc", "rtf", "force", "limit")
 

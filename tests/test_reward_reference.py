@@ -52,21 +52,26 @@ def test_the_comfort_cost_is_in_units_of_the_passive_rms():
     kwargs = {"noise": False, "road": "mix", "road_options": MIX, "reward_weights": ACC_ONLY}
     plain = gym.make("QuarterCarActive-v0", **kwargs)
     scaled = gym.make("QuarterCarActive-v0", reward_reference="passive", **kwargs)
+    units = []
     for seed in range(6):
         cost, acc = passive_episode(scaled, seed)
         base = scaled.unwrapped
         a_p = passive_rms_acc(base._true_params, base._road, base.config.n_steps, base.config.n_sub, base.config.h)
-        np.testing.assert_allclose(cost, np.minimum(0.25 * (acc / a_p) ** 2, 2.0), rtol=1e-12, atol=1e-15)
+        units.append(a_p)
+        unit = A_REF if a_p is None else a_p  # a road the passive car does not complete keeps A_REF
+        np.testing.assert_allclose(cost, np.minimum(0.25 * (acc / unit) ** 2, 2.0), rtol=1e-12, atol=1e-15)
         plain_cost, plain_acc = passive_episode(plain, seed)
         np.testing.assert_array_equal(plain_acc, acc)  # the option changes the reward only
         np.testing.assert_allclose(plain_cost, np.minimum(0.25 * (acc / A_REF) ** 2, 2.0), rtol=1e-12, atol=1e-15)
+    assert sum(u is None for u in units) >= 1 and sum(u is not None for u in units) >= 3  # both kinds of road
 
 
 def test_the_passive_car_costs_w_acc_on_every_iso_road():
     # Without events the cap (2, at 2.8 times the unit) takes only rare peaks: the passive car's
-    # mean comfort cost is then w_acc on classes A and C at 10-25 m/s alike (a little less: the
-    # cap, and the reward's samples once per period against the reference's every physics step),
-    # where in units of A_REF it follows each road's roughness.
+    # mean comfort cost is then w_acc on classes A and C at 10-25 m/s alike, a little less: for a
+    # Gaussian acceleration E[min(z^2, 8)] = 0.99, and the reward samples once per period where the
+    # reference takes every physics step (0.98 +- 3 % holds both). In units of A_REF it follows each
+    # road's roughness.
     kwargs = {"noise": False, "road": "mix", "road_options": {**MIX, "events": [0, 0]}, "reward_weights": ACC_ONLY}
     scaled = gym.make("QuarterCarActive-v0", reward_reference="passive", **kwargs)
     plain = gym.make("QuarterCarActive-v0", **kwargs)
@@ -74,6 +79,25 @@ def test_the_passive_car_costs_w_acc_on_every_iso_road():
     plain_means = [passive_episode(plain, seed)[0].mean() for seed in range(6)]
     np.testing.assert_allclose(means, 0.25 * 0.98, rtol=0.03)
     assert max(plain_means) > 5 * min(plain_means)
+
+
+def test_a_road_the_passive_car_does_not_complete_keeps_the_a_ref_unit():
+    # Heights to 12 cm over 1-100 m: on reset seed 9 the passive car uses up its travel, its acceleration
+    # growing by orders of magnitude before it does (the printed damper): no unit of comfort there.
+    options = {"classes": ["A", "B", "C"], "speed": [10, 25], "height": [0.02, 0.12], "length": [1.0, 100.0],
+               "length_scale": "log"}  # fmt: skip
+    kwargs = {"noise": False, "road": "mix", "road_options": options, "reward_weights": ACC_ONLY}
+    scaled = gym.make("QuarterCarActive-v0", reward_reference="passive", **kwargs)
+    cost, acc = passive_episode(scaled, 9)
+    base = scaled.unwrapped
+    assert cost.size < base.config.n_steps - 1  # the episode ended early
+    assert passive_rms_acc(base._true_params, base._road, base.config.n_steps, base.config.n_sub, base.config.h) is None
+    np.testing.assert_allclose(cost, np.minimum(0.25 * (acc / A_REF) ** 2, 2.0), rtol=1e-12, atol=1e-15)
+    # A road it completes (seed 0) gets its own unit, not A_REF.
+    cost, acc = passive_episode(scaled, 0)
+    a_p = passive_rms_acc(base._true_params, base._road, base.config.n_steps, base.config.n_sub, base.config.h)
+    assert a_p is not None and abs(a_p - A_REF) > 0.1
+    np.testing.assert_allclose(cost, np.minimum(0.25 * (acc / a_p) ** 2, 2.0), rtol=1e-12, atol=1e-15)
 
 
 def test_a_car_of_the_batch_has_the_single_env_reward():

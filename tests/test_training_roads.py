@@ -91,7 +91,7 @@ def test_log_lengths_are_log_uniform_and_uniform_ones_are_not():
     lin = _lengths(MixRoad(**options), 600, seed=5)
     assert log.size == lin.size == 1800
     assert log.min() >= 1.0 and log.max() <= 100.0
-    assert np.mean(log < 10.0) == pytest.approx(0.5, abs=0.04)  # 4 standard errors
+    assert np.mean(log < 10.0) == pytest.approx(0.5, abs=0.04)  # 3.4 standard errors
     assert np.mean(log < np.sqrt(10.0)) == pytest.approx(0.25, abs=0.04)
     assert np.mean(np.log10(log)) == pytest.approx(1.0, abs=0.05)
     assert np.mean(lin < 10.0) == pytest.approx(9 / 99, abs=0.03)

@@ -77,6 +77,18 @@ class TestOnePhysics:
         n_done = _compare_side_by_side(vec, singles, actions, 70)
         assert n_done >= 2 * n  # every car went through at least two autoresets
 
+    def test_batch_equals_single_envs_with_the_passive_reward_unit_across_autoresets(self):
+        # reward_reference="passive": each car's comfort unit is its own new road's passive RMS at every reset.
+        n, seed = 3, 5
+        kw = {"episode_seconds": 0.3, "road": "mix", "road_options": {"events": (0, 0)}, "randomize": True,
+              "reward_reference": "passive"}  # fmt: skip
+        vec = QuarterCarVectorEnv(num_envs=n, **kw)
+        obs, _ = vec.reset(seed=seed)
+        singles, obs1 = _singles(n, seed, **kw)
+        np.testing.assert_array_equal(obs, obs1)
+        actions = np.random.default_rng(1).uniform(-1, 1, (41, n, 1)).astype(np.float32)
+        assert _compare_side_by_side(vec, singles, actions, 70) >= 2 * n
+
     def test_batch_equals_single_envs_on_termination(self):
         # Full force up: the travel limit ends episodes at different steps per car's noise.
         n, seed = 3, 5

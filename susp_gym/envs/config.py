@@ -301,12 +301,14 @@ class EnvConfig:
 
         With ``reward_reference="passive"`` the comfort weight is rescaled so that the
         term reads ``w_acc (z_s'' / a_p)^2``, ``a_p`` the passive car's RMS body
-        acceleration on this episode's road and car (:func:`susp_gym.plant.passive_rms_acc`).
+        acceleration on this episode's road and car (:func:`susp_gym.plant.passive_rms_acc`);
+        on a road the passive car does not complete, the unit stays ``A_REF``.
         """
         self.pack_true_params(cfg, params)
         if self.reward_reference == "passive":
             a_p = passive_rms_acc(params, road, self.n_steps, self.n_sub, self.h)
-            cfg[core.C.reward_weights] = self.reward_weights_array[0] * (A_REF / a_p) ** 2
+            scale = 1.0 if a_p is None else (A_REF / a_p) ** 2
+            cfg[core.C.reward_weights] = self.reward_weights_array[0] * scale
 
     @staticmethod
     def pack_true_params(cfg: np.ndarray, params: QuarterCarParams) -> None:

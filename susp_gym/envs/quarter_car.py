@@ -136,7 +136,9 @@ class QuarterCarActiveEnv(ControllerInterface, gym.Env):
     instead, ``a_p`` the passive car's RMS body acceleration on the episode's
     own road and car (no process noise; computed at reset): every road then
     weighs alike, as in the robustness suite's ratio, and the passive car's
-    mean comfort cost per step, before the cap, is about ``w_acc`` on any road.
+    mean comfort cost per step, before the cap, is about ``w_acc`` on any road
+    it completes. On a road where the passive car uses up its travel the unit
+    stays 0.5 m/s^2 (the suite's ratio leaves such episodes out).
     The reward is for training; policies are scored by :mod:`susp_gym.metrics`.
 
     ## Starting State
