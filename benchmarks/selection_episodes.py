@@ -143,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
             "models": {s: [{k: r[k] for k in EPISODE_FIGURES} for r in rows] for s, rows in sorted(models.items())},
         }
     if args.out is not None:
-        args.out.write_text(json.dumps(out, indent=1, default=bool) + "\n")
+        args.out.write_text(json.dumps(out, indent=1, default=lambda v: v.item()) + "\n")  # numpy scalars
         print(f"wrote {args.out}")
     return 0
 

@@ -332,9 +332,7 @@ def simulate(
 PASSIVE_RMS_FLOOR = 0.01  # m/s^2
 
 
-def passive_rms_acc(
-    params: QuarterCarParams, road: np.ndarray, n_periods: int, n_sub: int, h: float
-) -> float | None:
+def passive_rms_acc(params: QuarterCarParams, road: np.ndarray, n_periods: int, n_sub: int, h: float) -> float | None:
     """RMS body acceleration of the passive car (no force, no process noise) over ``n_periods`` on ``road``.
 
     Taken over the physics samples, as ``rms_acc`` is; at least :data:`PASSIVE_RMS_FLOOR`.
