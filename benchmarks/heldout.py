@@ -128,8 +128,10 @@ def summary_of(res: Any) -> dict[str, Any]:
 
 
 def _opt(row: dict[str, Any], key: str, fmt: str) -> str:
-    """A figure of a row, or "?" for a key that a reference run from before it was added does not hold."""
-    return format(row[key], fmt) if key in row else "?"
+    """A figure of a row: "?" for a key that a reference run from before it was added does not hold, "-" for null."""
+    if key not in row:
+        return "?"
+    return "-" if row[key] is None else format(row[key], fmt)  # None: not finite when written
 
 
 def road_label(env_kwargs: dict[str, Any]) -> str:
@@ -360,7 +362,9 @@ def main(argv: list[str] | None = None) -> int:
     out["wall_s"] = round(time.perf_counter() - t0, 1)
     print(f"\n{len(models)} model(s), {args.episodes} seeds per road, {out['wall_s']} s")
     if args.out is not None:
-        args.out.write_text(json.dumps(out, indent=2))
+        from susp_gym.metrics import dump_json
+
+        args.out.write_text(dump_json(out))  # strict JSON: a figure that is not finite is null
         print(f"wrote {args.out}")
     return 0
 

@@ -34,7 +34,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from susp_gym.metrics import SELECT_BY
+from susp_gym.metrics import SELECT_BY, dump_json
 from susp_gym.validation import parse_json_object
 
 FIGURES = ("failure_rate", "outside_limits", "rms_acc_completed", "rms_acc_common", "rms_ratio")
@@ -205,7 +205,7 @@ def main(argv: list[str] | None = None) -> int:
             "select_by": args.select_by,
             "models": rows,
         }
-        args.out.write_text(json.dumps({**out, "heldout": heldout, "spearman": corr}, indent=2))
+        args.out.write_text(dump_json({**out, "heldout": heldout, "spearman": corr}))  # inf (none common): null
         print(f"wrote {args.out}")
     return 0
 

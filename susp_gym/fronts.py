@@ -24,7 +24,6 @@ a lower bound of the gap; below its smallest bound the gap is not defined (NaN).
 from __future__ import annotations
 
 import importlib.util
-import json
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -34,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from susp_gym.evaluation import EvaluationResult, Policy, evaluate
-from susp_gym.metrics import json_ready, within_limits
+from susp_gym.metrics import dump_json, within_limits
 
 FRONT_KEYS: tuple[str, ...] = ("rms_acc", "peak_acc", "peak_rsd", "peak_rtf", "peak_force", "wk_rms_acc")
 ORACLE = "oracle"
@@ -314,7 +313,7 @@ def write_fronts(
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / "fronts.json"
     doc = {**dict(meta or {}), "fronts": [f.to_dict() for f in fronts]}
-    path.write_text(json.dumps(json_ready(doc), indent=2, allow_nan=False) + "\n")  # no value: null
+    path.write_text(dump_json(doc))  # no value: null
     written = [path]
     if figure:
         written.append(plot_fronts(fronts, out_dir / "front.png", title=str((meta or {}).get("road", ""))))

@@ -51,6 +51,7 @@ uncomfortable"); :func:`aggregate` gives the band of the mean ``wk_rms_acc``.
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -269,6 +270,11 @@ def json_ready(obj: Any) -> Any:
     if isinstance(obj, (list, tuple)):
         return [json_ready(v) for v in obj]
     return obj
+
+
+def dump_json(obj: Any) -> str:
+    """``obj`` as strict JSON text (:func:`json_ready`: no NaN or Infinity, a missing value is null), indented."""
+    return json.dumps(json_ready(obj), indent=2, allow_nan=False) + "\n"
 
 
 def best_checkpoint(rows: list[dict[str, Any]]) -> int | None:

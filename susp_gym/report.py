@@ -15,7 +15,7 @@ from typing import Any
 
 from susp_gym.comfort import comfort_label
 from susp_gym.evaluation import EvaluationResult
-from susp_gym.metrics import TABLE3_KEYS, json_ready
+from susp_gym.metrics import TABLE3_KEYS, dump_json
 from susp_gym.paper import PAPER_ROW_FOR_POLICY, TABLE2, TABLE3
 from susp_gym.plant import STATE_NAMES
 
@@ -179,7 +179,7 @@ def write_metrics(
     out_dir.mkdir(parents=True, exist_ok=True)
     rows = table_rows(results, meta, paper_road=paper_road)
     json_path = out_dir / "metrics.json"
-    json_path.write_text(json.dumps(json_ready(rows), indent=2, allow_nan=False) + "\n")  # no value: null
+    json_path.write_text(dump_json(rows))  # no value: null
     columns: list[str] = []
     for row in rows:
         columns.extend(k for k in row if k not in columns)

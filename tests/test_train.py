@@ -619,6 +619,22 @@ def test_json_ready_writes_a_missing_value_as_null() -> None:
     json.dumps(out, allow_nan=False)  # strict JSON
 
 
+def test_the_benchmark_scripts_write_strict_json_and_print_a_null_figure(benchmark_script) -> None:
+    from susp_gym.metrics import dump_json
+
+    def refuse(name: str) -> None:
+        raise ValueError(f"not strict JSON: {name}")
+
+    text = dump_json({"rows": {"model": {"rms_acc": math.inf, "vs_front": math.nan, "peak_acc": 0.4}}})
+    assert json.loads(text, parse_constant=refuse) == {
+        "rows": {"model": {"rms_acc": None, "vs_front": None, "peak_acc": 0.4}}
+    }
+    heldout = benchmark_script("heldout")
+    assert heldout._opt({"vs_front": None}, "vs_front", ".3f") == "-"  # a reference file's null
+    assert heldout._opt({"vs_front": 0.5}, "vs_front", ".3f") == "0.500"
+    assert heldout._opt({}, "vs_front", ".3f") == "?"  # a key the reference run did not have
+
+
 def _episode(rms: float, failed: bool = False, peak_rtf: float = 0.5) -> dict[str, float]:
     return {"rms_acc": rms, "failed": failed, "peak_rsd": 0.2, "peak_rtf": peak_rtf}
 
