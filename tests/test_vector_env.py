@@ -62,6 +62,16 @@ def _compare_side_by_side(vec, singles, actions, steps):
     return n_done
 
 
+def _side_by_side_from_reset(n: int, seed: int, kw: dict, n_actions: int, steps: int) -> tuple:
+    """A batch and its single envs reset alike, then stepped side by side with random actions; (batch, n_done)."""
+    vec = QuarterCarVectorEnv(num_envs=n, **kw)
+    obs, _ = vec.reset(seed=seed)
+    singles, obs1 = _singles(n, seed, **kw)
+    np.testing.assert_array_equal(obs, obs1)
+    actions = np.random.default_rng(1).uniform(-1, 1, (n_actions, n, 1)).astype(np.float32)
+    return vec, _compare_side_by_side(vec, singles, actions, steps)
+
+
 class TestOnePhysics:
     def test_batch_equals_single_envs_with_autoreset(self):
         # A short road so that episodes end (truncation) and autoreset is exercised;
@@ -82,12 +92,8 @@ class TestOnePhysics:
         n, seed = 3, 5
         kw = {"episode_seconds": 0.3, "road": "mix", "road_options": {"events": (0, 0)}, "randomize": True,
               "reward_reference": "passive"}  # fmt: skip
-        vec = QuarterCarVectorEnv(num_envs=n, **kw)
-        obs, _ = vec.reset(seed=seed)
-        singles, obs1 = _singles(n, seed, **kw)
-        np.testing.assert_array_equal(obs, obs1)
-        actions = np.random.default_rng(1).uniform(-1, 1, (41, n, 1)).astype(np.float32)
-        assert _compare_side_by_side(vec, singles, actions, 70) >= 2 * n
+        _, n_done = _side_by_side_from_reset(n, seed, kw, 41, 70)
+        assert n_done >= 2 * n
 
     def test_batch_equals_single_envs_on_termination(self):
         # Full force up: the travel limit ends episodes at different steps per car's noise.
@@ -122,12 +128,8 @@ class TestOnePhysics:
         # The filter reads the road velocity the preview writes into each car's state: per car, across autoresets.
         n, seed = 3, 7
         kw = {"filter": "road_preview", "preview_seconds": 0.2, "road": "iso8608-C", "episode_seconds": 0.4}
-        vec = QuarterCarVectorEnv(num_envs=n, **kw)
-        obs, _ = vec.reset(seed=seed)
-        singles, obs1 = _singles(n, seed, **kw)
-        np.testing.assert_array_equal(obs, obs1)
-        actions = np.random.default_rng(1).uniform(-1, 1, (53, n, 1)).astype(np.float32)
-        assert _compare_side_by_side(vec, singles, actions, 90) >= 2 * n
+        vec, n_done = _side_by_side_from_reset(n, seed, kw, 53, 90)
+        assert n_done >= 2 * n
         assert np.all(vec._st[:, core.S.road_rate] != 0.0)
 
     def test_batch_equals_single_with_random_parameters(self):
