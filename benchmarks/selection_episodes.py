@@ -34,16 +34,16 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from susp_gym.metrics import selection_key, selection_row
+from susp_gym.metrics import episode_ratios, selection_key, selection_row
 
 FIRST_SELECTION_SEED = 1000  # train.py's selection seeds start here
 EPISODE_FIGURES = ("rms_acc", "failed", "peak_rsd", "peak_rtf")
 
 
 def paired_ratios(rows: list[dict[str, Any]], other: list[dict[str, Any]], passive: list[dict[str, Any]]) -> np.ndarray:
-    """Per-episode ``rms_acc / passive rms_acc`` differences ``rows - other``, over the episodes all three completed."""
-    keep = [i for i in range(len(passive)) if not (rows[i]["failed"] or other[i]["failed"] or passive[i]["failed"])]
-    return np.array([(rows[i]["rms_acc"] - other[i]["rms_acc"]) / passive[i]["rms_acc"] for i in keep])
+    """Per-episode ratio-to-passive differences ``rows - other``, over the episodes all three completed."""
+    d = episode_ratios(rows, passive) - episode_ratios(other, passive)
+    return d[np.isfinite(d)]
 
 
 def one_se_pick(models: dict[int, list[dict[str, Any]]], passive: list[dict[str, Any]]) -> tuple[int, int]:
@@ -64,19 +64,12 @@ def class_means(
     rows: list[dict[str, Any]], base: list[dict[str, Any]], passive: list[dict[str, Any]], classes: list[str]
 ) -> dict[str, dict[str, float]]:
     """Per road class: the mean ratio to passive of ``rows`` and of ``base``, over the episodes all three completed."""
+    r, b = episode_ratios(rows, passive), episode_ratios(base, passive)
     out = {}
     for c in sorted(set(classes)):
-        keep = [
-            i
-            for i, ci in enumerate(classes)
-            if ci == c and not (rows[i]["failed"] or base[i]["failed"] or passive[i]["failed"])
-        ]
-        if keep:
-            out[c] = {
-                "episodes": len(keep),
-                "ratio": float(np.mean([rows[i]["rms_acc"] / passive[i]["rms_acc"] for i in keep])),
-                "base_ratio": float(np.mean([base[i]["rms_acc"] / passive[i]["rms_acc"] for i in keep])),
-            }
+        keep = np.array([ci == c for ci in classes]) & np.isfinite(r) & np.isfinite(b)
+        if keep.any():
+            out[c] = {"episodes": int(keep.sum()), "ratio": float(r[keep].mean()), "base_ratio": float(b[keep].mean())}
     return out
 
 

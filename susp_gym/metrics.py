@@ -229,16 +229,25 @@ def selection_row(
         "rms_acc_completed": float(np.mean(completed)) if completed else math.inf,
     }
     if reference is not None:
-        if len(reference) != len(rows):
-            raise ValueError(f"reference needs one row per selection episode: {len(reference)} for {len(rows)}")
-        ratios = [
-            r["rms_acc"] / p["rms_acc"]
-            for r, p in zip(rows, reference, strict=True)
-            if not r["failed"] and not p["failed"] and p["rms_acc"] > 0
-        ]
-        out["rms_ratio_completed"] = float(np.mean(ratios)) if ratios else math.inf
-        out["ratio_episodes"] = len(ratios)
+        ratios = episode_ratios(rows, reference)
+        ratios = ratios[np.isfinite(ratios)]
+        out["rms_ratio_completed"] = float(np.mean(ratios)) if ratios.size else math.inf
+        out["ratio_episodes"] = int(ratios.size)
     return out
+
+
+def episode_ratios(rows: Sequence[dict[str, float]], reference: Sequence[dict[str, float]]) -> np.ndarray:
+    """Per episode, ``rms_acc`` over the reference's (the passive car's) on the same episode; NaN where either
+    ended early or the reference has no RMS: the episodes the robustness suite's ratio leaves out too."""
+    if len(reference) != len(rows):
+        raise ValueError(f"reference needs one row per selection episode: {len(reference)} for {len(rows)}")
+    return np.array(
+        [
+            r["rms_acc"] / p["rms_acc"] if not r["failed"] and not p["failed"] and p["rms_acc"] > 0 else math.nan
+            for r, p in zip(rows, reference, strict=True)
+        ],
+        dtype=np.float64,
+    )
 
 
 def selection_key(row: dict[str, Any]) -> tuple[float, float, float]:
